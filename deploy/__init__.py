@@ -1,0 +1,1 @@
+"""On-vehicle runtime: onnxruntime actors, path tracker, motor bridges, LiDAR driver. No torch, no scipy."""

@@ -1,0 +1,1 @@
+"""Training of the SmartBSP actors with PPO (needs torch: the `train` extra)."""

@@ -1,0 +1,1 @@
+"""PyBullet digital twin of the JetRacer (needs pybullet: the `twin` extra)."""
