@@ -21,13 +21,65 @@ class VehicleParams:
     max_steer_rate_radps: float = 3.0
     max_speed_mps: float = 0.3
     max_accel_mps2: float = 1.0
+    # Added for the twin (all in the body frame: origin at the rear-axle centre on the ground plane,
+    # x forward, y left). See docs/vehicle.md for where each figure comes from.
+    wheel_width_m: float = 0.025
+    body_height_m: float = 0.05
+    body_center_x_m: float = 0.0725  # chassis centre ahead of the rear axle (wheelbase / 2)
+    ground_clearance_m: float = 0.02  # chassis underside above the ground
+    lidar_mount_x_m: float = 0.06
+    lidar_mount_y_m: float = 0.0
+    lidar_mount_z_m: float = 0.16
+    lidar_mount_yaw_rad: float = math.pi  # the Waveshare kit mounts the RPLIDAR facing backwards
 
     @property
     def min_turning_radius_m(self) -> float:
         return self.wheelbase_m / math.tan(self.max_steer_rad)
 
+    @property
+    def rear_overhang_m(self) -> float:
+        """Chassis length behind the rear axle."""
+        return self.length_m / 2.0 - self.body_center_x_m
+
 
 JETRACER = VehicleParams()
+
+
+@dataclass(frozen=True)
+class DiffDriveParams:
+    """The paper's simulated differential-drive robot. Body frame origin: mid-axle on the ground."""
+
+    name: str = "diffdrive"
+    wheelbase_m: float = 0.15  # the paper's "wheelbase": left-right wheel separation
+    wheel_radius_m: float = 0.05
+    wheel_width_m: float = 0.02
+    length_m: float = 0.20
+    width_m: float = 0.17  # chassis between the wheels; the wheels stick out to 0.17 m overall
+    body_height_m: float = 0.06
+    body_center_x_m: float = 0.0
+    ground_clearance_m: float = 0.02
+    mass_kg: float = 1.5
+    max_speed_mps: float = 0.3
+    max_yaw_rate_radps: float = 2.0
+    max_accel_mps2: float = 1.0
+    max_yaw_accel_radps2: float = 6.0
+    lidar_mount_x_m: float = 0.0
+    lidar_mount_y_m: float = 0.0
+    lidar_mount_z_m: float = 0.16
+    lidar_mount_yaw_rad: float = 0.0
+
+    @property
+    def rear_overhang_m(self) -> float:
+        return self.length_m / 2.0 - self.body_center_x_m
+
+
+PAPER_DIFFDRIVE = DiffDriveParams()
+
+
+def diffdrive_wheel_speeds(speed: float, yaw_rate: float, wheel_separation: float, wheel_radius: float):
+    """(left, right) wheel angular velocities (rad/s) for a body speed and yaw rate."""
+    half = wheel_separation / 2.0
+    return (speed - yaw_rate * half) / wheel_radius, (speed + yaw_rate * half) / wheel_radius
 
 
 def yaw_rate_from_steer(speed: float, steer: float, wheelbase: float) -> float:

@@ -1,0 +1,94 @@
+"""Measure a planner on seeded grid datasets: per-actor success rate and cost gap to the optimum.
+
+Success is the paper's Table 2 metric: the argmax (or optimal) path has no sample inside an
+occupied cell. `--planner exact` scores all 625 paths; `--models DIR` runs ONNX actors under
+onnxruntime; `--checkpoints DIR` runs trained PyTorch actors. Writes a JSON file with `--json`.
+
+Examples:
+  smartbsp evaluate --planner exact --dataset authors --samples 10000 --seed 1 --json exact.json
+  smartbsp evaluate --models deploy/models --dataset mixed --samples 10000 --seed 1
+"""
+import json
+import logging
+import os
+import tempfile
+
+from .cli import InputError
+
+log = logging.getLogger("smartbsp.evaluate")
+
+
+def add_arguments(parser):
+    which = parser.add_mutually_exclusive_group(required=True)
+    which.add_argument("--planner", choices=["exact"], help="a planner that needs no model files")
+    which.add_argument("--models", metavar="DIR", help="ONNX models folder (manifest.json + actor_k.onnx)")
+    which.add_argument("--checkpoints", metavar="DIR", help="PyTorch checkpoints folder from `smartbsp train`")
+    parser.add_argument("--dataset", action="append", metavar="NAME",
+                        help="authors, mixed or density:P; repeat for several (default: authors)")
+    parser.add_argument("--samples", type=int, default=10000, help="grids per dataset (default 10000)")
+    parser.add_argument("--seed", type=int, default=1, help="dataset seed (default 1; training uses 7)")
+    parser.add_argument("--cost", default="paper", choices=["paper", "authors"], help="cost preset")
+    parser.add_argument("--inflation", type=float, default=0.0, help="collision inflation, metres")
+    parser.add_argument("--json", metavar="FILE", help="write the results here")
+
+
+def write_json_atomic(path: str, data) -> None:
+    """Write JSON to a temporary file beside `path`, then rename, so a reader never sees half a file."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".json")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            json.dump(data, f, indent=2)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def _planner(args, spec):
+    from .evaluation import actor_planner
+
+    if args.models:
+        from deploy.actors import load_actors
+
+        return "models", actor_planner(load_actors(args.models, spec).probs)
+    from training.checkpoints import load_policy
+
+    return "checkpoints", actor_planner(load_policy(args.checkpoints))
+
+
+def run(args) -> int:
+    from .cost import CostWeights
+    from .datasets import make_grids
+    from .evaluation import evaluate, exact_planner
+    from .grid import GridSpec
+    from .paths import PathSet
+
+    spec = GridSpec()
+    paths = PathSet(spec, CostWeights.preset(args.cost), inflation=args.inflation)
+    if args.samples < 1:
+        raise InputError(f"--samples must be >= 1, got {args.samples}")
+    if args.planner == "exact":
+        kind, planner = "exact", exact_planner(paths)
+    else:
+        kind, planner = _planner(args, spec)
+    results = {"planner": kind, "models": args.models or args.checkpoints, "seed": args.seed,
+               "cost": paths.weights.to_dict(), "grid": spec.to_dict(), "inflation": args.inflation,
+               "datasets": {}}
+    for name in args.dataset or ["authors"]:
+        try:
+            grids = make_grids(name, args.samples, args.seed)
+        except ValueError as exc:
+            raise InputError(f"--dataset: {exc}") from None
+        res = evaluate(planner, grids, paths)
+        results["datasets"][name] = res
+        rates = " ".join(f"{a['success_rate']:.4f}" for a in res["actors"])
+        log.info("%s on %s (%d grids): success per actor %s, feasible %.4f, mean cost gap %.3f, %.2f us/grid",
+                 kind, name, args.samples, rates, res["feasible_fraction"],
+                 sum(a["mean_cost_gap"] for a in res["actors"]) / 5, res["time_per_grid_us"])
+    if args.json:
+        write_json_atomic(args.json, results)
+        log.info("wrote %s", args.json)
+    return 0

@@ -1,0 +1,111 @@
+"""Checkpoint folders of trained actors: `actor_K.pt` state dicts plus `checkpoint.json`.
+
+checkpoint.json: {"format": "smartbsp.checkpoints/1", "variant", "channels", "grid", "cost",
+"actors": [{"target_sector": K, "path": "actor_K.pt", "sha256": ...}], ...extra keys (config,
+versions, metrics)}. Files are written to a temporary name and renamed, so an interrupted run
+never leaves half a file; loading uses `torch.load(weights_only=True)`.
+"""
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from smartbsp.cli import InputError
+from smartbsp.grid import SECTORS
+
+from .networks import Actor
+
+FORMAT = "smartbsp.checkpoints/1"
+META = "checkpoint.json"
+
+
+def sha256_of(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def atomic_write_bytes(path, data: bytes) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-" + path.name)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def atomic_torch_save(obj, path) -> None:
+    import io
+
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def save_actors(folder, actors, meta: dict) -> Path:
+    """Write the five actors and checkpoint.json (with `meta` merged in) to `folder`."""
+    folder = Path(folder)
+    entries = []
+    for k, actor in enumerate(actors):
+        name = f"actor_{k}.pt"
+        atomic_torch_save(actor.state_dict(), folder / name)
+        entries.append({"target_sector": k, "path": name, "sha256": sha256_of(folder / name)})
+    doc = dict(meta)
+    doc.update({"format": FORMAT, "variant": actors[0].variant, "channels": actors[0].channels,
+                "actors": entries})
+    atomic_write_bytes(folder / META, (json.dumps(doc, indent=2) + "\n").encode())
+    return folder
+
+
+def read_meta(folder) -> dict:
+    path = Path(folder) / META
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{path}: not found (is {folder} a checkpoints folder from `smartbsp train`?)") from None
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc})") from None
+    if doc.get("format") != FORMAT:
+        raise InputError(f"{path}: field 'format' is {doc.get('format')!r}, expected {FORMAT!r}")
+    actors = doc.get("actors")
+    if not isinstance(actors, list) or sorted(a.get("target_sector") for a in actors) != list(range(SECTORS)):
+        raise InputError(f"{path}: field 'actors' must list target sectors 0..{SECTORS - 1} once each")
+    return doc
+
+
+def load_actors(folder):
+    """(actors sorted by target sector, meta) from a checkpoints folder; hashes are checked."""
+    folder = Path(folder)
+    meta = read_meta(folder)
+    actors = []
+    for entry in sorted(meta["actors"], key=lambda a: a["target_sector"]):
+        path = folder / entry["path"]
+        if not path.is_file():
+            raise InputError(f"{path}: missing (listed in {folder / META})")
+        if "sha256" in entry and sha256_of(path) != entry["sha256"]:
+            raise InputError(f"{path}: sha256 does not match {folder / META}")
+        actor = Actor(meta.get("variant", "paper"), int(meta.get("channels", 20)))
+        try:
+            actor.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+        except Exception as exc:  # a truncated or foreign file: name it
+            raise InputError(f"{path}: not a loadable actor state dict ({exc})") from None
+        actors.append(actor.eval())
+    return actors, meta
+
+
+def load_policy(folder):
+    """probs_fn(grids [N,5,5] numpy) -> probs [N, 5 actors, 5, 5] numpy, for evaluation."""
+    actors, _ = load_actors(folder)
+
+    @torch.no_grad()
+    def probs(grids: np.ndarray) -> np.ndarray:
+        x = torch.from_numpy(np.ascontiguousarray(grids, dtype=np.float32)).reshape(-1, 1, 5, 5)
+        return torch.stack([a(x) for a in actors], dim=1).numpy()
+
+    return probs

@@ -1,0 +1,52 @@
+"""Actor and critic networks of SmartBSP (the published architecture and a variant).
+
+Actor, `paper` variant: pad with 1 (free), 3x3 conv 1->20, ReLU, pad with 1, 3x3 conv 20->1,
+ReLU, softmax over the 5 rows of each column: 381 parameters. The published code's final ReLU
+forces the logits to be non-negative; the `linear` variant drops it (same parameters).
+"""
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+ACTOR_VARIANTS = ("paper", "linear")
+
+
+class Actor(nn.Module):
+    """grid [N,1,5,5] (1 free, 0 occupied) -> probs [N,5,5], each column a softmax over rows."""
+
+    def __init__(self, variant: str = "paper", channels: int = 20):
+        super().__init__()
+        if variant not in ACTOR_VARIANTS:
+            raise ValueError(f"unknown actor variant {variant!r}; choose from {ACTOR_VARIANTS}")
+        self.variant = variant
+        self.channels = channels
+        self.conv1 = nn.Conv2d(1, channels, 3)
+        self.conv2 = nn.Conv2d(channels, 1, 3)
+
+    def logits(self, grid: torch.Tensor) -> torch.Tensor:
+        h = F.relu(self.conv1(F.pad(grid, (1, 1, 1, 1), value=1.0)))
+        z = self.conv2(F.pad(h, (1, 1, 1, 1), value=1.0))[:, 0]
+        return F.relu(z) if self.variant == "paper" else z
+
+    def forward(self, grid: torch.Tensor) -> torch.Tensor:
+        return torch.softmax(self.logits(grid), dim=1)
+
+
+class Critic(nn.Module):
+    """grid [N,1,5,5] -> expected cost [N]: the actor's conv layers (10 channels), then 25-128-128-128-1."""
+
+    def __init__(self, channels: int = 10, hidden: int = 128):
+        super().__init__()
+        self.conv1 = nn.Conv2d(1, channels, 3)
+        self.conv2 = nn.Conv2d(channels, 1, 3)
+        self.mlp = nn.Sequential(
+            nn.Linear(25, hidden), nn.ReLU(),
+            nn.Linear(hidden, hidden), nn.ReLU(),
+            nn.Linear(hidden, hidden), nn.ReLU(),
+            nn.Linear(hidden, 1),
+        )
+
+    def forward(self, grid: torch.Tensor) -> torch.Tensor:
+        h = F.relu(self.conv1(F.pad(grid, (1, 1, 1, 1), value=1.0)))
+        h = F.relu(self.conv2(F.pad(h, (1, 1, 1, 1), value=1.0)))
+        return self.mlp(h.flatten(1))[:, 0]
