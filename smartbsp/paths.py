@@ -113,7 +113,8 @@ class PathSet:
 
     def optimal(self, grids: np.ndarray, target: int) -> PlanChoice:
         """The exact planner: the least-cost path of all 625 toward `target` on each grid."""
-        costs = self.costs(grids, target)
+        collides = self.collisions(grids)
+        costs = self.free_cost[target][None, :] + self.weights.obs * collides
         index = np.argmin(costs, axis=1)
         rows = np.arange(costs.shape[0])
-        return PlanChoice(index, self.choices[index], costs[rows, index], self.collisions(grids)[rows, index])
+        return PlanChoice(index, self.choices[index], costs[rows, index], collides[rows, index])

@@ -70,7 +70,7 @@ def test_costs_match_oracles(paths):
         assert paths.dist_cost[1, idx] == pytest.approx(dist, abs=1e-12)
         d1, d2 = spline.derivative(1), spline.derivative(2)
 
-        def integrand(u):
+        def integrand(u, d1=d1, d2=d2):
             a, b = d1(u), d2(u)
             return (a[0] * b[1] - a[1] * b[0]) ** 2 / np.hypot(*a) ** 5
 

@@ -1,0 +1,110 @@
+"""Algorithm 1's branches, each from a hand-made scan, with actors whose choices are known."""
+import math
+
+import numpy as np
+import pytest
+
+from deploy.planner import Planner, PlannerConfig
+from smartbsp.grid import GridSpec, bin_points
+from smartbsp.paths import choice_index
+
+SPEC = GridSpec()
+CENTRES = SPEC.cell_centers()
+
+
+class RadialActors:
+    """Actor k always picks row k in every ring: the straight radial path to its own target."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def probs(self, grids):
+        self.calls += 1
+        out = np.full((len(grids), 5, 5, 5), 0.01, np.float32)
+        for k in range(5):
+            out[:, k, k, :] = 0.96
+        return out
+
+
+def radial_index(k):
+    return int(choice_index(np.array([k] * 4)))
+
+
+@pytest.fixture
+def planner():
+    return Planner(RadialActors())
+
+
+def test_nothing_observed_heads_straight_for_goal(planner):
+    plan = planner.plan(np.empty((0, 2)), (1.0, 1.0))
+    assert plan.ok and plan.source == "direct" and plan.actor == -1
+    direction = plan.path[-1] / np.linalg.norm(plan.path[-1])
+    np.testing.assert_allclose(direction, [math.sqrt(0.5)] * 2, atol=1e-12)
+    assert np.linalg.norm(plan.path[-1]) == pytest.approx(math.sqrt(2))  # goal inside range: ends on it
+    assert planner.actors.calls == 0
+    far = planner.plan(np.array([[-1.0, 0.0], [0.2, 5.0]]), (20.0, 0.0))  # points outside the grid only
+    assert far.source == "direct" and far.path[-1, 0] == pytest.approx(2.75)
+
+
+@pytest.mark.parametrize("goal, actor", [((5, 0), 2), ((1, 1), 0), ((-3, 1), 0), ((1, -0.4), 3), ((0, -4), 4)])
+def test_nearest_actor_by_goal_direction(planner, goal, actor):
+    assert planner.nearest_actor(goal) == actor
+
+
+def test_free_actor_path_is_taken(planner):
+    plan = planner.plan(CENTRES[0, 3][None], (5.0, 0.0))  # an obstacle far left
+    assert plan.ok and plan.source == "actor" and plan.target_sector == 2
+    np.testing.assert_array_equal(plan.path, planner.paths.points[radial_index(2)])
+    assert plan.cost["obs"] == 0 and plan.cost["dist"] == pytest.approx(0.0, abs=1e-12)
+    assert planner.actors.calls == 1
+
+
+def test_collision_switches_to_least_curvature_free_actor(planner):
+    points = CENTRES[2, 2][None]  # straight ahead, ring 2
+    plan = planner.plan(points, (5.0, 0.0))
+    grid = bin_points(points)
+    free = [k for k in range(5) if not planner.paths.cost_of(grid[None], [radial_index(k)], k)[1][0]]
+    assert 2 not in free and free
+    expected = min(free, key=lambda k: planner.paths.curv_cost[radial_index(k)])
+    assert plan.ok and plan.source == "fallback_target" and plan.actor == 2 and plan.target_sector == expected
+    assert plan.cost["obs"] == 0
+    assert planner.stats.fallbacks == 1 and planner.stats.by_source["fallback_target"] == 1
+
+
+def test_all_actors_collide_then_exact_planner(planner):
+    # every radial path is blocked, and only 2 of the 625 paths are free
+    points = CENTRES[[0, 1, 2, 3, 4], [4, 3, 2, 3, 4]]
+    grid = bin_points(points)
+    assert planner.paths.collisions(grid[None])[0, [radial_index(k) for k in range(5)]].all()
+    plan = planner.plan(points, (5.0, 0.0))
+    assert plan.ok and plan.source == "exact_fallback" and plan.cost["obs"] == 0
+    assert planner.paths.optimal(bin_points(points)[None], 2).cost[0] == pytest.approx(plan.cost["total"])
+
+
+def test_no_free_path_stops(planner):
+    wall = CENTRES[:, 1]  # ring 1 blocked across the whole field of view
+    plan = planner.plan(wall, (5.0, 0.0))
+    assert not plan.ok and plan.source == "blocked" and plan.cost["obs"] == 1
+    assert planner.stats.by_source["blocked"] == 1
+
+
+def test_exact_planner_alone():
+    exact = Planner(None)
+    plan = exact.plan(CENTRES[2, 2][None], (5.0, 0.0))
+    assert plan.ok and plan.source == "exact" and exact.stats.fallbacks == 0
+
+
+def test_stop_zone():
+    planner = Planner(None, PlannerConfig())
+    assert planner.plan(np.array([[0.3, 0.0]]), (5, 0)).safety_stop
+    assert not planner.plan(np.array([[0.3, 0.5]]), (5, 0)).safety_stop  # beside the car
+    assert not planner.plan(np.array([[-0.3, 0.0]]), (5, 0)).safety_stop  # behind
+    assert not planner.plan(np.array([[np.nan, 0.0]]), (5, 0)).safety_stop
+    assert planner.stats.safety_stops == 1
+
+
+def test_grid_geometry_follows_the_sensor():
+    planner = Planner(RadialActors(), PlannerConfig(spec=GridSpec(fov_deg=120, range_m=0.8)))
+    plan = planner.plan(np.array([[0.5, 0.0]]), (3.0, 0.0))
+    assert plan.grid[2, 2] == 0 and plan.source != "actor"
+    assert np.hypot(*plan.path[-1]) == pytest.approx(0.8 * 5.5 / 6)
