@@ -1,0 +1,111 @@
+"""Motor bridges: the car's runtime commands the motors only through these.
+
+``open_bridge(spec)`` builds one from a URL-like spec (see :func:`open_bridge`); every bridge has
+``send_command(speed, steer)``, ``stop()``, ``odometry``, ``check()``, ``wait_ready(timeout)`` and
+is a context manager that sends a stop when it closes. docs/protocols.md describes the wire formats.
+"""
+import contextlib
+import logging
+import signal
+import threading
+from typing import Iterator, Optional
+
+from smartbsp.vehicle import VehicleParams
+
+from .base import (
+    BridgeDisconnectedError,
+    BridgeError,
+    BridgeParams,
+    BridgeSpecError,
+    BridgeTimeoutError,
+    MotorBridge,
+    Odometry,
+    SentCommand,
+)
+from .serial_bridge import SerialBridge
+
+__all__ = [
+    "BridgeDisconnectedError",
+    "BridgeError",
+    "BridgeParams",
+    "BridgeSpecError",
+    "BridgeTimeoutError",
+    "MotorBridge",
+    "Odometry",
+    "SentCommand",
+    "SerialBridge",
+    "make_bridge",
+    "parse_bridge_spec",
+    "sigterm_raises",
+]
+
+log = logging.getLogger(__name__)
+
+SCHEMES = ("serial", "can")
+
+
+def parse_bridge_spec(spec: str):
+    """Split a bridge spec into ``("serial", url)`` or ``("can", interface, channel)``.
+
+    - ``serial:///dev/ttyACM0``, ``serial:/dev/ttyACM0``, ``serial:loop://``,
+      ``serial:socket://127.0.0.1:PORT`` (anything after ``serial:`` is a pyserial URL or device);
+    - ``can:INTERFACE:CHANNEL``, a python-can interface and channel: ``can:socketcan:can0``,
+      ``can:virtual:ch0``, ``can:slcan:/dev/ttyACM0``, ``can:slcan:socket://127.0.0.1:PORT``.
+    """
+    scheme, sep, rest = spec.partition(":")
+    if not sep or scheme not in SCHEMES:
+        raise BridgeSpecError(
+            "bridge spec {!r}: unknown scheme {!r}; expected one of {} "
+            "(e.g. serial:///dev/ttyACM0, can:socketcan:can0)".format(spec, scheme, ", ".join(SCHEMES))
+        )
+    if scheme == "serial":
+        url = rest[2:] if rest.startswith("///") else rest
+        if not url:
+            raise BridgeSpecError("bridge spec {!r}: no serial port or URL after 'serial:'".format(spec))
+        return ("serial", url)
+    interface, sep, channel = rest.partition(":")
+    if not interface or not sep or not channel:
+        raise BridgeSpecError(
+            "bridge spec {!r}: expected can:INTERFACE:CHANNEL, e.g. can:socketcan:can0".format(spec)
+        )
+    return ("can", interface, channel)
+
+
+def make_bridge(
+    spec: str,
+    vehicle: Optional[VehicleParams] = None,
+    params: Optional[BridgeParams] = None,
+    bitrate: int = 500000,
+) -> MotorBridge:
+    """A bridge (not yet open: use ``with make_bridge(spec) as bridge:``) for ``spec``
+    (see :func:`parse_bridge_spec`). ``bitrate`` is the CAN bit rate where the interface sets it."""
+    parsed = parse_bridge_spec(spec)
+    if parsed[0] == "serial":
+        return SerialBridge(parsed[1], vehicle=vehicle, params=params)
+    from .can_bridge import CanBridge  # python-can and cantools only when asked for
+
+    return CanBridge(parsed[1], parsed[2], vehicle=vehicle, params=params, bitrate=bitrate)
+
+
+class _Terminated(SystemExit):
+    """Raised in the main thread on SIGTERM, so that ``with`` blocks unwind and stop the car."""
+
+
+@contextlib.contextmanager
+def sigterm_raises() -> Iterator[None]:
+    """Within this block SIGTERM raises SystemExit(143) in the main thread (the default handler
+    kills the process without unwinding, so a bridge's stop would never be sent). Use around the
+    drive loop: ``with sigterm_raises(), make_bridge(spec) as bridge: ...``."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        log.warning("SIGTERM: stopping")
+        raise _Terminated(128 + signal.SIGTERM)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
