@@ -13,7 +13,7 @@ the smoothest paths to the five targets have a squared-curvature integral of 0, 
 a little smoother, but a path that would need more than 9.6 of extra curvature to reach it loses
 to a smooth one ending a sector away: the car (minimum turning radius 0.21 m) cannot track a
 wiggle. A collision costs 1000, more than any free path's distance and curvature together (at
-most 214), so a free path always beats a colliding one.
+most 211), so a free path always beats a colliding one.
 """
 from dataclasses import dataclass
 

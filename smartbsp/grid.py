@@ -98,32 +98,29 @@ def cell_of_points(points: np.ndarray, spec: GridSpec):
 
     Points closer than the inner radius, beyond range, outside the field of view or not finite
     are outside (the published code wraps near points into the outer ring; that is not done here).
+    Row and column of points outside are meaningless.
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     x, y = pts[:, 0], pts[:, 1]
-    finite = np.isfinite(x) & np.isfinite(y)
-    x = np.where(finite, x, 0.0)
-    y = np.where(finite, y, 0.0)
-    r = np.hypot(x, y)
-    theta = np.arctan2(y, x)
     w = spec.ring_width
     sw = spec.sector_width_rad
     half = spec.half_fov_rad
-    inside = (
-        finite
-        & (r >= w * (1.0 - _BORDER_EPS))
-        & (r <= spec.range_m * (1.0 + _BORDER_EPS))
-        & (np.abs(theta) <= half + sw * _BORDER_EPS)
-    )
-    col = np.clip(np.floor(r / w + _BORDER_EPS).astype(np.int64) - 1, 0, RINGS - 1)
-    row = np.clip(np.floor((half - theta) / sw + _BORDER_EPS).astype(np.int64), 0, SECTORS - 1)
+    with np.errstate(invalid="ignore"):  # NaN compares False, so non-finite points drop out
+        r = np.sqrt(x * x + y * y)
+        theta = np.arctan2(y, x)
+        inside = (r >= w * (1.0 - _BORDER_EPS)) & (r <= spec.range_m * (1.0 + _BORDER_EPS))
+        inside &= np.abs(theta) <= half + sw * _BORDER_EPS
+        col = np.floor(np.where(inside, r, w) / w + _BORDER_EPS).astype(np.int64) - 1
+        row = np.floor((half - np.where(inside, theta, half)) / sw + _BORDER_EPS).astype(np.int64)
+    np.clip(col, 0, RINGS - 1, out=col)
+    np.clip(row, 0, SECTORS - 1, out=row)
     return row, col, inside
 
 
 def bin_points(points: np.ndarray, spec: GridSpec = GridSpec()) -> np.ndarray:
     """Bin body-frame points [N, 2] into the float32 [5, 5] grid (1 free, 0 occupied)."""
     row, col, inside = cell_of_points(points, spec)
-    counts = np.bincount(row[inside] * RINGS + col[inside], minlength=SECTORS * RINGS)
+    counts = np.bincount((row * RINGS + col)[inside], minlength=SECTORS * RINGS)
     occupied = (counts >= spec.min_points).reshape(SECTORS, RINGS)
     if spec.shadow:
         occupied = np.logical_or.accumulate(occupied, axis=1)
