@@ -1,0 +1,178 @@
+"""2-D LiDAR geometry in plain numpy: beam angles, ray endpoints, noise, scan -> body-frame points.
+
+Frames (DESIGN.md, REP 103): x forward, y left, angles counter-clockwise. A scan is an array of
+ranges, one per beam; beam ``i`` points at ``beam_angles(params)[i]`` in the *sensor* frame, which
+sits at ``(mount_x, mount_y)`` in the body frame, rotated by ``mount_yaw``. A range is NaN when the
+beam gave no valid return (nothing within range, closer than the minimum range, or a dropout).
+
+Nothing here imports a simulator: the twin ray-casts with these endpoints, the on-car driver turns
+its ranges into points with the same functions, and tests compare both against analytic distances.
+"""
+import math
+from dataclasses import dataclass
+from typing import Optional, Sequence, Tuple
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class LidarParams:
+    """A planar scanning LiDAR and its mount. Defaults: RPLIDAR A1 on the Waveshare JetRacer kit."""
+
+    beams: int = 360
+    fov_deg: float = 360.0  # angular range, centred on the sensor's x axis
+    min_range_m: float = 0.15
+    max_range_m: float = 12.0
+    rate_hz: float = 10.0
+    range_noise_std_m: float = 0.0  # Gaussian range noise (A1 datasheet: ~1% of range; off by default)
+    dropout_prob: float = 0.0  # probability that a beam returns nothing
+    mount_x_m: float = 0.06
+    mount_y_m: float = 0.0
+    mount_z_m: float = 0.16
+    mount_yaw_rad: float = math.pi  # the Waveshare kit mounts the LiDAR facing backwards
+
+    def __post_init__(self):
+        if self.beams < 1:
+            raise ValueError(f"LidarParams.beams must be >= 1, got {self.beams!r}")
+        if not 0.0 < self.fov_deg <= 360.0:
+            raise ValueError(f"LidarParams.fov_deg must be in (0, 360], got {self.fov_deg!r}")
+        if not 0.0 <= self.min_range_m < self.max_range_m:
+            raise ValueError("LidarParams needs 0 <= min_range_m < max_range_m")
+        if self.rate_hz <= 0.0:
+            raise ValueError("LidarParams.rate_hz must be > 0")
+        if self.range_noise_std_m < 0.0 or not 0.0 <= self.dropout_prob <= 1.0:
+            raise ValueError("LidarParams noise must be >= 0 and dropout_prob in [0, 1]")
+
+    @property
+    def fov_rad(self) -> float:
+        return math.radians(self.fov_deg)
+
+    @property
+    def angle_increment_rad(self) -> float:
+        """Angle between neighbouring beams; a full circle does not repeat its first beam."""
+        if self.fov_deg >= 360.0:
+            return 2.0 * math.pi / self.beams
+        return self.fov_rad / max(self.beams - 1, 1)
+
+    def with_mount(self, x: float, y: float, z: float, yaw: float) -> "LidarParams":
+        from dataclasses import replace
+
+        return replace(self, mount_x_m=x, mount_y_m=y, mount_z_m=z, mount_yaw_rad=yaw)
+
+
+RPLIDAR_A1 = LidarParams()
+
+
+def lidar_for_vehicle(vehicle, base: LidarParams = RPLIDAR_A1) -> LidarParams:
+    """`base` with the mount pose taken from a vehicle's params (anything with lidar_mount_* fields)."""
+    return base.with_mount(vehicle.lidar_mount_x_m, vehicle.lidar_mount_y_m, vehicle.lidar_mount_z_m,
+                           vehicle.lidar_mount_yaw_rad)
+
+
+def beam_angles(params: LidarParams) -> np.ndarray:
+    """Beam directions [beams] in the sensor frame (rad, CCW), from -fov/2 upward."""
+    start = -params.fov_rad / 2.0
+    return start + params.angle_increment_rad * np.arange(params.beams, dtype=np.float64)
+
+
+def mount_pose_world(pose: Sequence[float], params: LidarParams) -> Tuple[float, float, float]:
+    """(x, y, yaw) of the sensor in the world for a body pose (x, y, yaw) in the world."""
+    x, y, yaw = float(pose[0]), float(pose[1]), float(pose[2])
+    c, s = math.cos(yaw), math.sin(yaw)
+    return (x + c * params.mount_x_m - s * params.mount_y_m,
+            y + s * params.mount_x_m + c * params.mount_y_m,
+            yaw + params.mount_yaw_rad)
+
+
+def ray_endpoints(pose: Sequence[float], params: LidarParams, z: Optional[float] = None):
+    """Ray start and end points, each [beams, 3], in the world for a body pose (x, y, yaw).
+
+    Rays start at the sensor and end at max range; `z` defaults to the mount height (the car is
+    assumed level). A hit at fraction f of the ray is at range f * max_range_m.
+    """
+    sx, sy, syaw = mount_pose_world(pose, params)
+    height = params.mount_z_m if z is None else float(z)
+    world_angles = syaw + beam_angles(params)
+    starts = np.empty((params.beams, 3))
+    starts[:, 0] = sx
+    starts[:, 1] = sy
+    starts[:, 2] = height
+    ends = starts.copy()
+    ends[:, 0] += params.max_range_m * np.cos(world_angles)
+    ends[:, 1] += params.max_range_m * np.sin(world_angles)
+    return starts, ends
+
+
+def validate_ranges(ranges: np.ndarray, params: LidarParams) -> np.ndarray:
+    """Copy of `ranges` with everything outside [min_range, max_range] (or not finite) set to NaN."""
+    out = np.array(ranges, dtype=np.float64, copy=True)
+    with np.errstate(invalid="ignore"):
+        bad = ~np.isfinite(out) | (out < params.min_range_m) | (out > params.max_range_m)
+    out[bad] = np.nan
+    return out
+
+
+def corrupt_ranges(ranges: np.ndarray, params: LidarParams, rng: np.random.Generator) -> np.ndarray:
+    """Add Gaussian range noise and dropouts drawn from `rng`, then re-apply the range limits.
+
+    The same number of draws is taken whatever the ranges are, so a seed gives the same noise
+    sequence in every world.
+    """
+    out = np.array(ranges, dtype=np.float64, copy=True)
+    if params.range_noise_std_m > 0.0:
+        out = out + rng.normal(0.0, params.range_noise_std_m, size=out.shape)
+    if params.dropout_prob > 0.0:
+        out[rng.random(out.shape) < params.dropout_prob] = np.nan
+    return validate_ranges(out, params)
+
+
+def ranges_to_sensor_points(ranges: np.ndarray, params: LidarParams) -> np.ndarray:
+    """Points [beams, 2] in the sensor frame; NaN rows where the range is NaN."""
+    r = np.asarray(ranges, dtype=np.float64)
+    a = beam_angles(params)
+    return np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
+
+
+def ranges_to_body_points(ranges: np.ndarray, params: LidarParams, keep_nan: bool = False) -> np.ndarray:
+    """Scan -> points [N, 2] in the body frame (mount offset and mount yaw applied).
+
+    With keep_nan=False (the default) beams without a return are dropped.
+    """
+    r = np.asarray(ranges, dtype=np.float64)
+    a = beam_angles(params) + params.mount_yaw_rad
+    pts = np.stack([params.mount_x_m + r * np.cos(a), params.mount_y_m + r * np.sin(a)], axis=1)
+    if keep_nan:
+        return pts
+    return pts[np.isfinite(r)]
+
+
+def filter_to_fov(points: np.ndarray, fov_rad: float, range_m: float,
+                  origin: Sequence[float] = (0.0, 0.0)) -> np.ndarray:
+    """Body-frame points [N, 2] within the planner's field of view and range around `origin`.
+
+    Keeps finite points with |bearing| <= fov/2 and distance <= range_m, measured from `origin`
+    (the body origin by default), as the paper's car fed its planner.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    d = pts - np.asarray(origin, dtype=np.float64)
+    finite = np.all(np.isfinite(d), axis=1)
+    d_f = np.where(finite[:, None], d, 0.0)
+    dist = np.hypot(d_f[:, 0], d_f[:, 1])
+    bearing = np.arctan2(d_f[:, 1], d_f[:, 0])
+    keep = finite & (dist <= range_m) & (np.abs(bearing) <= fov_rad / 2.0 + 1e-12)
+    return pts[keep]
+
+
+def body_to_world(points: np.ndarray, pose: Sequence[float]) -> np.ndarray:
+    """Body-frame points [N, 2] -> world frame for a body pose (x, y, yaw)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return np.stack([pose[0] + c * pts[:, 0] - s * pts[:, 1], pose[1] + s * pts[:, 0] + c * pts[:, 1]], axis=1)
+
+
+def world_to_body(points: np.ndarray, pose: Sequence[float]) -> np.ndarray:
+    """World-frame points [N, 2] -> body frame for a body pose (x, y, yaw)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    dx, dy = pts[:, 0] - pose[0], pts[:, 1] - pose[1]
+    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)

@@ -1,0 +1,73 @@
+"""Build a World's obstacles as static PyBullet bodies (extruded to `height`)."""
+import logging
+from typing import List
+
+import numpy as np
+
+from twin.world import Box, Circle, Polygon, World, triangulate
+
+log = logging.getLogger(__name__)
+
+OBSTACLE_HEIGHT_M = 0.5  # taller than any LiDAR mount, so every beam at mount height can hit it
+_COMPOUND_CHUNK = 64  # boxes per compound body when a map has many
+
+
+def build_ground(client) -> int:
+    shape = client.createCollisionShape(client.GEOM_PLANE)
+    body = client.createMultiBody(0, shape)
+    client.changeDynamics(body, -1, lateralFriction=1.0)
+    return body
+
+
+def build_obstacles(client, world: World, height: float = OBSTACLE_HEIGHT_M) -> List[int]:
+    """Static bodies for every obstacle; returns their body ids.
+
+    Circles are cylinders, boxes are boxes, polygons (convex or not) are split by ear clipping into
+    triangles, each extruded as a convex prism. Many boxes (a map_server map) are packed into
+    compound bodies of up to 64 boxes.
+    """
+    c = client
+    ids: List[int] = []
+    z = height / 2.0
+    boxes = [o for o in world.obstacles if isinstance(o, Box)]
+    for o in world.obstacles:
+        if isinstance(o, Circle):
+            shape = c.createCollisionShape(c.GEOM_CYLINDER, radius=o.radius, height=height)
+            vis = c.createVisualShape(c.GEOM_CYLINDER, radius=o.radius, length=height, rgbaColor=[0.6, 0.3, 0.2, 1])
+            ids.append(c.createMultiBody(0, shape, vis, basePosition=[o.center[0], o.center[1], z]))
+        elif isinstance(o, Polygon):
+            pts = np.asarray(o.points, dtype=np.float64)
+            for tri in triangulate(pts):
+                verts = [[pts[i, 0], pts[i, 1], zz] for zz in (0.0, height) for i in tri]
+                shape = c.createCollisionShape(c.GEOM_MESH, vertices=verts)
+                vis = c.createVisualShape(c.GEOM_MESH, vertices=verts, indices=_prism_indices(),
+                                          rgbaColor=[0.3, 0.3, 0.6, 1])
+                ids.append(c.createMultiBody(0, shape, vis))
+    if len(boxes) <= _COMPOUND_CHUNK:
+        for o in boxes:
+            half = [o.size[0] / 2.0, o.size[1] / 2.0, z]
+            shape = c.createCollisionShape(c.GEOM_BOX, halfExtents=half)
+            vis = c.createVisualShape(c.GEOM_BOX, halfExtents=half, rgbaColor=[0.5, 0.5, 0.5, 1])
+            ids.append(c.createMultiBody(0, shape, vis, basePosition=[o.center[0], o.center[1], z],
+                                         baseOrientation=c.getQuaternionFromEuler([0, 0, o.yaw])))
+    else:
+        for k in range(0, len(boxes), _COMPOUND_CHUNK):
+            chunk = boxes[k:k + _COMPOUND_CHUNK]
+            shape = c.createCollisionShapeArray(
+                [c.GEOM_BOX] * len(chunk),
+                halfExtents=[[o.size[0] / 2.0, o.size[1] / 2.0, z] for o in chunk],
+                collisionFramePositions=[[o.center[0], o.center[1], z] for o in chunk],
+                collisionFrameOrientations=[c.getQuaternionFromEuler([0, 0, o.yaw]) for o in chunk])
+            ids.append(c.createMultiBody(0, shape))
+    log.debug("built %d obstacle bodies for world %r", len(ids), world.name)
+    return ids
+
+
+def _prism_indices() -> List[int]:
+    # vertices 0-2 bottom triangle, 3-5 top (CCW seen from above)
+    faces = [(0, 2, 1), (3, 4, 5)]
+    for a in range(3):
+        b = (a + 1) % 3
+        faces += [(a, b, b + 3), (a, b + 3, a + 3)]
+    return [i for f in faces for i in f]
+

@@ -1,0 +1,50 @@
+"""Ray-cast LiDAR for the twin: `rayTestBatch` from the sensor's mount pose (geometry in smartbsp.lidar)."""
+import logging
+from typing import Optional, Sequence
+
+import numpy as np
+
+from smartbsp.lidar import LidarParams, corrupt_ranges, ranges_to_body_points, ray_endpoints, validate_ranges
+
+log = logging.getLogger(__name__)
+
+
+class BulletLidar:
+    """A planar LiDAR in an injected PyBullet client.
+
+    `scan(pose)` casts `params.beams` rays from the mount pose of a body at (x, y, yaw) and returns
+    ranges [beams] in the sensor's beam order (smartbsp.lidar.beam_angles); NaN where nothing was hit
+    within range, closer than min_range, or the beam dropped out. Noise and dropouts come from the
+    `rng` passed in (a seeded np.random.Generator); without one the scan is exact. Rays run at the
+    mount height, above the car's own collision shapes, so the car never sees itself.
+    """
+
+    def __init__(self, client, params: LidarParams, rng: Optional[np.random.Generator] = None,
+                 num_threads: int = 1):
+        if rng is None and (params.range_noise_std_m > 0 or params.dropout_prob > 0):
+            raise ValueError("LiDAR noise or dropouts need an np.random.Generator (rng=...)")
+        self.client = client
+        self.params = params
+        self.rng = rng
+        self.num_threads = num_threads
+        self.last_hit_ids = np.zeros(0, dtype=int)
+
+    def exact_ranges(self, pose: Sequence[float]) -> np.ndarray:
+        """Noise-free ranges [beams] (NaN for no return)."""
+        starts, ends = ray_endpoints(pose, self.params)
+        hits = self.client.rayTestBatch(starts.tolist(), ends.tolist(), numThreads=self.num_threads)
+        ids = np.fromiter((h[0] for h in hits), dtype=np.int64, count=len(hits))
+        frac = np.fromiter((h[2] for h in hits), dtype=np.float64, count=len(hits))
+        self.last_hit_ids = ids
+        ranges = np.where(ids >= 0, frac * self.params.max_range_m, np.nan)
+        return validate_ranges(ranges, self.params)
+
+    def scan(self, pose: Sequence[float]) -> np.ndarray:
+        ranges = self.exact_ranges(pose)
+        if self.rng is not None:
+            ranges = corrupt_ranges(ranges, self.params, self.rng)
+        return ranges
+
+    def scan_points(self, pose: Sequence[float]) -> np.ndarray:
+        """The scan as body-frame points [N, 2] (beams without a return dropped)."""
+        return ranges_to_body_points(self.scan(pose), self.params)

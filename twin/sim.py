@@ -1,0 +1,177 @@
+"""The twin: one PyBullet world with obstacles, a vehicle and its LiDAR, stepped on one time base.
+
+A closed loop drives it like this (see twin/closed_loop.py)::
+
+    with Twin(world, TwinConfig(vehicle="jetracer"), rng=np.random.default_rng(0)) as twin:
+        while twin.time_s < world.time_limit:
+            if twin.step_control():            # physics up to the next control tick
+                scan = twin.scan()             # a LiDAR tick: ranges + body-frame points
+                view = twin.planner_view(scan)  # filtered to the planner's fov and range
+            twin.command(speed, steer)         # (speed, yaw rate) for the diffdrive robot
+            if twin.collided(): ...
+"""
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from smartbsp.lidar import LidarParams, filter_to_fov, lidar_for_vehicle, ranges_to_body_points
+from smartbsp.vehicle import DiffDriveParams, VehicleParams
+from twin.bullet_world import OBSTACLE_HEIGHT_M, build_ground, build_obstacles
+from twin.lidar import BulletLidar
+from twin.timing import Timing
+from twin.vehicle import VEHICLE_PARAMS, Vehicle, make_vehicle
+from twin.world import World, WorldGeometry
+
+log = logging.getLogger(__name__)
+
+PAPER_FOV_DEG = 100.0  # DESIGN.md grid defaults, used when a world has no sensor override
+PAPER_RANGE_M = 3.0
+
+
+@dataclass(frozen=True)
+class TwinConfig:
+    """Everything about a twin run that is not the world. `lidar=None`: an RPLIDAR A1 at the
+    vehicle's own mount pose; `vehicle=None`: the world's "vehicle" field, else the JetRacer."""
+
+    vehicle: Optional[Union[str, VehicleParams, DiffDriveParams]] = None
+    lidar: Optional[LidarParams] = None
+    timing: Timing = field(default_factory=Timing)
+    gravity_mps2: float = 9.81
+    obstacle_height_m: float = OBSTACLE_HEIGHT_M
+    gui: bool = False
+
+
+@dataclass(frozen=True)
+class Scan:
+    time_s: float
+    pose: Tuple[float, float, float]  # body pose in the world when the scan was taken
+    ranges: np.ndarray  # [beams], NaN = no return
+    points_body: np.ndarray  # [N, 2] body frame, returns only
+
+
+class Twin:
+    """A PyBullet twin. Pass `client` (a pybullet_utils BulletClient or anything with the same
+    methods) to share one; otherwise the twin opens its own, DIRECT (headless) unless config.gui,
+    and closes it in close()."""
+
+    def __init__(self, world: World, config: Optional[TwinConfig] = None, client=None,
+                 rng: Optional[np.random.Generator] = None):
+        self.config = config if config is not None else TwinConfig()
+        self._owns_client = client is None
+        if client is None:
+            import pybullet
+            from pybullet_utils.bullet_client import BulletClient
+
+            client = BulletClient(connection_mode=pybullet.GUI if self.config.gui else pybullet.DIRECT)
+        self.client = client
+        self.rng = rng
+        self.timing = self.config.timing
+        self.reset(world)
+
+    # -- lifecycle -------------------------------------------------------------------------------
+    def reset(self, world: Optional[World] = None) -> None:
+        """Rebuild the simulation for `world` (or the current one) with the vehicle at its start."""
+        if world is not None:
+            self.world = world
+        c, cfg = self.client, self.config
+        c.resetSimulation()
+        c.setGravity(0.0, 0.0, -cfg.gravity_mps2)
+        c.setTimeStep(self.timing.dt)
+        self.ground_id = build_ground(c)
+        self.obstacle_ids: List[int] = build_obstacles(c, self.world, cfg.obstacle_height_m)
+        self._obstacle_set = frozenset(self.obstacle_ids)
+        vehicle = cfg.vehicle if cfg.vehicle is not None else (self.world.vehicle or "jetracer")
+        self.vehicle: Vehicle = make_vehicle(c, vehicle, self.world.start)
+        lidar_params = cfg.lidar if cfg.lidar is not None else lidar_for_vehicle(self.vehicle.params)
+        self.lidar = BulletLidar(c, lidar_params, self.rng)
+        self.geometry = WorldGeometry(self.world)
+        self.step_count = 0
+
+    def close(self) -> None:
+        if self._owns_client and self.client is not None:
+            self.client.disconnect()
+        self.client = None
+
+    def __enter__(self) -> "Twin":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- time ------------------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        return self.step_count * self.timing.dt
+
+    def step_physics(self) -> None:
+        self.vehicle.apply(self.timing.dt)
+        self.client.stepSimulation()
+        self.step_count += 1
+
+    def step_control(self) -> bool:
+        """Step physics up to the next control tick; True when that tick is also a LiDAR tick."""
+        for _ in range(self.timing.steps_per_control):
+            self.step_physics()
+        return self.lidar_due
+
+    @property
+    def lidar_due(self) -> bool:
+        return self.step_count % self.timing.steps_per_lidar == 0
+
+    # -- vehicle ---------------------------------------------------------------------------------
+    def pose(self) -> Tuple[float, float, float]:
+        return self.vehicle.pose()
+
+    def command(self, a: float, b: float) -> None:
+        """(speed m/s, steer rad) for the JetRacer; (speed m/s, yaw rate rad/s) for the diffdrive robot."""
+        self.vehicle.command(a, b)
+
+    def stop(self) -> None:
+        self.vehicle.command(0.0, 0.0)
+
+    # -- sensing ---------------------------------------------------------------------------------
+    def scan(self) -> Scan:
+        pose = self.pose()
+        ranges = self.lidar.scan(pose)
+        return Scan(self.time_s, pose, ranges, ranges_to_body_points(ranges, self.lidar.params))
+
+    @property
+    def planner_fov_rad(self) -> float:
+        s = self.world.sensor
+        return math.radians(s.fov_deg if s is not None and s.fov_deg is not None else PAPER_FOV_DEG)
+
+    @property
+    def planner_range_m(self) -> float:
+        s = self.world.sensor
+        return s.range_m if s is not None and s.range_m is not None else PAPER_RANGE_M
+
+    def planner_view(self, scan: Scan) -> np.ndarray:
+        """The scan's body-frame points within the planner's field of view and range."""
+        return filter_to_fov(scan.points_body, self.planner_fov_rad, self.planner_range_m)
+
+    # -- outcome ---------------------------------------------------------------------------------
+    def contacts(self) -> List[int]:
+        """Ids of obstacle bodies in contact with the vehicle (PyBullet contact points, ground excluded)."""
+        pts = self.client.getContactPoints(bodyA=self.vehicle.body_id)
+        return sorted({p[2] for p in pts if p[2] in self._obstacle_set})
+
+    def collided(self) -> bool:
+        return bool(self.contacts())
+
+    def clearance(self, pose: Optional[Sequence[float]] = None) -> float:
+        """Distance from the vehicle's body rectangle to the nearest obstacle (inf in an empty world)."""
+        return self.geometry.polygon_clearance(self.vehicle.footprint(pose))
+
+    def distance_to_goal(self) -> float:
+        x, y, _ = self.pose()
+        return math.hypot(self.world.goal[0] - x, self.world.goal[1] - y)
+
+    def goal_reached(self) -> bool:
+        return self.distance_to_goal() <= self.world.goal_tolerance
+
+
+def vehicle_names() -> Tuple[str, ...]:
+    return tuple(VEHICLE_PARAMS)
