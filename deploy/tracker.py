@@ -35,7 +35,7 @@ def path_to_world(path_body: np.ndarray, pose: Sequence[float]) -> np.ndarray:
 def _check_path(path: np.ndarray) -> np.ndarray:
     p = np.asarray(path, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 2 or len(p) < 2:
-        raise ValueError("path must be an array [S >= 2, 2], got shape %r" % (p.shape,))
+        raise ValueError(f"path must be an array [S >= 2, 2], got shape {p.shape!r}")
     return p
 
 
