@@ -61,12 +61,12 @@ def parse_bridge_spec(spec: str):
     if scheme == "serial":
         url = rest[2:] if rest.startswith("///") else rest
         if not url:
-            raise BridgeSpecError("bridge spec {!r}: no serial port or URL after 'serial:'".format(spec))
+            raise BridgeSpecError(f"bridge spec {spec!r}: no serial port or URL after 'serial:'")
         return ("serial", url)
     interface, sep, channel = rest.partition(":")
     if not interface or not sep or not channel:
         raise BridgeSpecError(
-            "bridge spec {!r}: expected can:INTERFACE:CHANNEL, e.g. can:socketcan:can0".format(spec)
+            f"bridge spec {spec!r}: expected can:INTERFACE:CHANNEL, e.g. can:socketcan:can0"
         )
     return ("can", interface, channel)
 

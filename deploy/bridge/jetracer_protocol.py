@@ -10,7 +10,7 @@ reason. Encoders raise ``ValueError`` (naming the field) for values that do not 
 import math
 import struct
 from dataclasses import dataclass
-from typing import Dict, List, Mapping, Optional, Tuple
+from typing import List, Mapping, Optional, Tuple
 
 HEAD = b"\xaa\x55"
 TYPE_STATUS = 0x01  # board -> host
@@ -42,18 +42,18 @@ def build_frame(frame_type: int, payload: bytes) -> bytes:
     """Header, length, type, payload and checksum around ``payload``."""
     length = len(payload) + MIN_FRAME_LENGTH
     if length > 0xFF:
-        raise ValueError("payload of {} bytes does not fit a frame".format(len(payload)))
+        raise ValueError(f"payload of {len(payload)} bytes does not fit a frame")
     body = HEAD + bytes((length, frame_type & 0xFF)) + bytes(payload)
     return body + bytes((checksum(body),))
 
 
 def _to_int16(value: float, scale: float, field: str) -> int:
     if not math.isfinite(value):
-        raise ValueError("{} is not finite: {!r}".format(field, value))
+        raise ValueError(f"{field} is not finite: {value!r}")
     raw = int(round(value * scale))
     if not _INT16_MIN <= raw <= _INT16_MAX:
         raise ValueError(
-            "{} = {!r} does not fit int16 after scaling by {} (raw {})".format(field, value, scale, raw)
+            f"{field} = {value!r} does not fit int16 after scaling by {scale} (raw {raw})"
         )
     return raw
 
@@ -149,16 +149,16 @@ def encode_coefficients(coefficients: SteeringCoefficients) -> bytes:
     values = (coefficients.a, coefficients.b, coefficients.c, coefficients.d)
     for name, value in zip("abcd", values):
         if not math.isfinite(value):
-            raise ValueError("steering coefficient {} is not finite: {!r}".format(name, value))
+            raise ValueError(f"steering coefficient {name} is not finite: {value!r}")
     return build_frame(TYPE_COEFFICIENTS, struct.pack("<4f", *values))
 
 
 def encode_status(status: BoardStatus) -> bytes:
     """Type 0x01, 45 bytes (used by the emulated board). The two bytes after the setpoints are
     sent as zero (the published driver does not read them)."""
-    g = [_to_int16(v, 1.0 / GYRO_SCALE, "gyro[{}]".format(i)) for i, v in enumerate(status.gyro)]
-    a = [_to_int16(v, 1.0 / ACCEL_SCALE, "accel[{}]".format(i)) for i, v in enumerate(status.accel)]
-    ang = [_to_int16(v, 1.0 / ANGLE_SCALE, "angles_deg[{}]".format(i)) for i, v in enumerate(status.angles_deg)]
+    g = [_to_int16(v, 1.0 / GYRO_SCALE, f"gyro[{i}]") for i, v in enumerate(status.gyro)]
+    a = [_to_int16(v, 1.0 / ACCEL_SCALE, f"accel[{i}]") for i, v in enumerate(status.accel)]
+    ang = [_to_int16(v, 1.0 / ANGLE_SCALE, f"angles_deg[{i}]") for i, v in enumerate(status.angles_deg)]
     odom = [
         _to_int16(getattr(status, name), 1.0 / ODOM_SCALE, name)
         for name in ("x", "y", "yaw", "d_x", "d_y", "d_yaw")

@@ -1,0 +1,287 @@
+"""The real serial bridge against the emulated JetRacer board, end to end over a pty and TCP."""
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+import serial
+
+from deploy.bridge import (
+    BridgeDisconnectedError,
+    BridgeError,
+    BridgeParams,
+    BridgeSpecError,
+    BridgeTimeoutError,
+    SerialBridge,
+    make_bridge,
+    parse_bridge_spec,
+)
+from deploy.bridge.jetracer_protocol import BoardParams, SteeringCoefficients, encode_velocity
+from deploy.emulators import EmulatedJetRacerBoard, PtyLink, TcpLink
+from smartbsp.cli import InputError
+from smartbsp.vehicle import JETRACER, yaw_rate_from_steer
+
+FAST = BridgeParams(host_watchdog_s=0.3, status_timeout_s=0.15, reconnect_interval_s=0.05)
+L = JETRACER.wheelbase_m
+
+
+def wait_until(predicate, timeout=3.0, what="condition"):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError("timed out waiting for " + what)
+        time.sleep(0.005)
+
+
+def drive(bridge, speed, steer, duration):
+    """A drive loop's worth of commands: fresh every 20 ms for ``duration``."""
+    end = time.monotonic() + duration
+    while time.monotonic() < end:
+        bridge.send_command(speed, steer)
+        time.sleep(0.02)
+
+
+@pytest.fixture
+def board(tmp_path):
+    with EmulatedJetRacerBoard(PtyLink(str(tmp_path / "ttyJETRACER")), watchdog_s=1.0) as emu:
+        yield emu
+
+
+@pytest.fixture(params=["pty", "tcp"])
+def any_board(request, tmp_path):
+    link = PtyLink(str(tmp_path / "ttyJETRACER")) if request.param == "pty" else TcpLink()
+    with EmulatedJetRacerBoard(link, watchdog_s=1.0) as emu:
+        yield emu
+
+
+def test_commands_reach_the_board_as_bicycle_model_and_odometry_comes_back(any_board):
+    board = any_board
+    with SerialBridge(board.url, params=FAST) as bridge:
+        bridge.wait_ready(3.0)
+        drive(bridge, 0.2, 0.3, 0.35)
+        cmd = board.command
+        assert cmd.vx == pytest.approx(0.2)
+        assert cmd.vy == 0.0  # never linear x copied into y
+        assert cmd.yaw_rate == pytest.approx(yaw_rate_from_steer(0.2, 0.3, L), abs=1e-3)
+        odo = bridge.odometry
+        assert odo.v == pytest.approx(0.2, abs=0.05)
+        assert odo.yaw_rate == pytest.approx(cmd.yaw_rate, abs=0.15)
+        assert odo.x > 0.01 and odo.yaw > 0.0  # driving forward and turning left
+        assert bridge.latest_status.wheel_speed_right > bridge.latest_status.wheel_speed_left
+    assert all(c.vy == 0.0 for c in board.velocity_log)
+
+
+def test_commands_are_clamped_and_steering_is_rate_limited(board):
+    with SerialBridge(board.url, params=FAST) as bridge:
+        bridge.wait_ready(3.0)
+        drive(bridge, 5.0, 2.0, 0.45)
+        assert bridge.counters["clamped"] > 0
+        sent = [s for s in bridge.sent_log if s.reason == "command"]
+        assert max(s.speed for s in sent) == JETRACER.max_speed_mps
+        assert sent[-1].steer == pytest.approx(JETRACER.max_steer_rad)
+        steps = [(b.steer - a.steer, b.timestamp - a.timestamp) for a, b in zip(sent, sent[1:])]
+        assert all(abs(ds) <= JETRACER.max_steer_rate_radps * dt + 1e-9 for ds, dt in steps)
+        assert sent[0].steer < 0.2  # it ramped, did not jump
+        assert board.command.yaw_rate == pytest.approx(
+            yaw_rate_from_steer(JETRACER.max_speed_mps, JETRACER.max_steer_rad, L), abs=1e-3)
+
+
+def test_host_watchdog_stops_the_car_without_fresh_commands(board):
+    with SerialBridge(board.url, params=FAST) as bridge:
+        bridge.wait_ready(3.0)
+        drive(bridge, 0.2, 0.0, 0.1)
+        wait_until(lambda: board.command.vx > 0, what="car moving")
+        wait_until(lambda: bridge.last_sent.reason == "watchdog", what="host watchdog")
+        assert bridge.counters["watchdog_stops"] == 1
+        wait_until(lambda: board.command.vx == 0.0, what="board stopped")
+        assert not board.command.watchdog  # stopped by the host's zeros, not the board's own watchdog
+
+
+def test_board_watchdog_stops_wheels_when_the_host_goes_quiet():
+    with EmulatedJetRacerBoard(TcpLink(), watchdog_s=0.1) as emu:
+        with serial.serial_for_url(emu.url, timeout=0.1) as port:
+            port.write(encode_velocity(0.2, 0.0, 0.1))
+            wait_until(lambda: emu.command.vx == pytest.approx(0.2), what="command received")
+            wait_until(lambda: emu.watchdog_trips == 1, what="board watchdog")
+            assert emu.command.vx == 0.0 and emu.command.watchdog
+
+
+def test_silent_board_is_reported_and_the_car_held_until_a_fresh_command(board):
+    with SerialBridge(board.url, params=FAST) as bridge:
+        bridge.wait_ready(3.0)
+        drive(bridge, 0.2, 0.0, 0.1)
+        board.silent = True
+        with pytest.raises(BridgeTimeoutError, match=bridge.name):
+            end = time.monotonic() + 2.0
+            while time.monotonic() < end:
+                bridge.send_command(0.2, 0.0)  # the planner keeps going...
+                bridge.check()
+                time.sleep(0.02)
+        wait_until(lambda: board.command.vx == 0.0, what="stop while silent")  # ...the car does not
+        assert bridge.last_sent.reason == "no_status"
+        board.silent = False
+        bridge.wait_ready(3.0)
+        bridge.check()
+        time.sleep(0.06)
+        assert board.command.vx == 0.0  # the old command is not resumed
+        drive(bridge, 0.2, 0.0, 0.1)
+        assert board.command.vx == pytest.approx(0.2)
+        assert bridge.counters["status_timeouts"] == 1
+
+
+def test_garbage_on_the_line_is_counted_and_status_still_decoded(board):
+    with SerialBridge(board.url, params=FAST) as bridge:
+        bridge.wait_ready(3.0)
+        before = bridge.statuses
+        for i in range(20):
+            board.inject(bytes([0xAA, 0x55, 0x2D, 0x01]) + bytes(range(i, i + 30)) + b"\x13\x37" * i)
+            time.sleep(0.005)
+        wait_until(lambda: bridge.statuses > before + 20, what="status after garbage")
+        c = bridge.decoder.counters
+        assert c["bad_checksum"] + c["bad_length"] + c["unknown_type"] > 0
+        assert c["resync_bytes"] > 0
+        bridge.check()
+
+
+@pytest.mark.parametrize("kind", ["pty", "tcp"])
+def test_port_that_disappears_is_reported_retried_and_reconnected(kind, tmp_path):
+    link = PtyLink(str(tmp_path / "ttyJETRACER")) if kind == "pty" else TcpLink()
+    with EmulatedJetRacerBoard(link) as emu, SerialBridge(emu.url, params=FAST) as bridge:
+        bridge.wait_ready(3.0)
+        drive(bridge, 0.2, 0.0, 0.1)
+        link.unplug()
+        wait_until(lambda: not bridge.connected, what="disconnect detected")
+        with pytest.raises(BridgeDisconnectedError, match=bridge.name):
+            bridge.check()
+        bridge.send_command(0.2, 0.0)  # not an error: the bridge holds the car and retries
+        # (pyserial's socket:// sleeps 0.3 s in close() before the first retry)
+        wait_until(lambda: bridge.counters["open_failures"] >= 2, what="retries")
+        link.replug()
+        bridge.wait_ready(3.0)
+        assert bridge.counters["disconnects"] == 1 and bridge.counters["reconnects"] == 1
+        n = len(emu.velocity_log)
+        time.sleep(0.06)
+        after = list(emu.velocity_log)[n - 1:]
+        assert after and all(c.vx == 0.0 for c in after)  # stopped until a fresh command
+        drive(bridge, 0.15, 0.0, 0.1)
+        assert emu.command.vx == pytest.approx(0.15)
+
+
+def test_receive_thread_failure_is_handed_to_the_caller_after_a_stop(board):
+    bridge = SerialBridge(board.url, params=FAST)
+    with bridge:
+        bridge.wait_ready(3.0)
+        drive(bridge, 0.2, 0.0, 0.1)
+
+        def broken(status, t):
+            raise RuntimeError("odometry exploded")
+
+        bridge._odom.update = broken  # a bug in the receive path
+        wait_until(lambda: bridge.error is not None, what="thread failure")
+        with pytest.raises(BridgeError, match="odometry exploded") as info:
+            bridge.send_command(0.2, 0.0)
+        assert isinstance(info.value.__cause__, RuntimeError)
+        wait_until(lambda: board.command.vx == 0.0, what="stop after failure")
+        assert bridge.last_sent.reason == "stop"
+
+
+@pytest.mark.parametrize("exc", [RuntimeError, KeyboardInterrupt])
+def test_leaving_the_block_by_exception_sends_a_stop(board, exc):
+    with pytest.raises(exc):
+        with SerialBridge(board.url, params=FAST) as bridge:
+            bridge.wait_ready(3.0)
+            drive(bridge, 0.2, 0.1, 0.1)
+            wait_until(lambda: board.command.vx > 0, what="moving")
+            raise exc()
+    wait_until(lambda: board.command.vx == 0.0, what="stopped")
+    last = board.velocity_log[-1]
+    assert (last.vx, last.yaw_rate) == (0.0, 0.0)
+    assert not bridge.running
+
+
+def test_stop_is_immediate_and_holds(board):
+    with SerialBridge(board.url, params=FAST) as bridge:
+        bridge.wait_ready(3.0)
+        drive(bridge, 0.2, 0.3, 0.1)
+        bridge.stop()
+        wait_until(lambda: bridge.last_sent.reason in ("stop", "watchdog"), what="stop")
+        assert bridge.last_sent.steer == 0.0 and bridge.last_sent.speed == 0.0
+        wait_until(lambda: board.command.vx == 0.0, what="stopped")
+
+
+def test_non_finite_command_stops_and_names_the_field(board):
+    with SerialBridge(board.url, params=FAST) as bridge:
+        bridge.wait_ready(3.0)
+        with pytest.raises(ValueError, match="steer"):
+            bridge.send_command(0.1, float("nan"))
+
+
+def test_params_and_calibration_reach_the_board(board):
+    coeffs = SteeringCoefficients(1.0, -2.0, 0.5, 1500.0)
+    with SerialBridge(board.url, params=FAST, coefficients=coeffs) as bridge:
+        bridge.set_params(BoardParams(350, 120, 0, 1.0, -20))
+        wait_until(lambda: board.params is not None and board.coefficients is not None, what="params")
+    assert board.params == BoardParams(350, 120, 0, 1.0, -20)
+    assert board.coefficients == coeffs
+
+
+def test_sigterm_unwinds_and_sends_a_stop():
+    with EmulatedJetRacerBoard(TcpLink()) as emu:
+        script = textwrap.dedent("""
+            import sys, time
+            from deploy.bridge import make_bridge, sigterm_raises
+            with sigterm_raises(), make_bridge(sys.argv[1]) as bridge:
+                bridge.wait_ready(5.0)
+                while True:
+                    bridge.send_command(0.2, 0.0)
+                    time.sleep(0.02)
+        """)
+        proc = subprocess.Popen([sys.executable, "-c", script, "serial:" + emu.url],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        try:
+            wait_until(lambda: emu.command.vx > 0, timeout=20.0, what="child driving")
+            proc.send_signal(signal.SIGTERM)
+            _, err = proc.communicate(timeout=10)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        assert proc.returncode == 128 + signal.SIGTERM, err.decode()
+        last = emu.velocity_log[-1]
+        assert (last.vx, last.yaw_rate) == (0.0, 0.0)
+
+
+def test_bridge_specs():
+    assert parse_bridge_spec("serial:///dev/ttyACM0") == ("serial", "/dev/ttyACM0")
+    assert parse_bridge_spec("serial:/dev/ttyACM0") == ("serial", "/dev/ttyACM0")
+    assert parse_bridge_spec("serial:loop://") == ("serial", "loop://")
+    assert parse_bridge_spec("can:socketcan:can0") == ("can", "socketcan", "can0")
+    assert parse_bridge_spec("can:slcan:socket://127.0.0.1:7000") == ("can", "slcan", "socket://127.0.0.1:7000")
+    for bad in ("usb:/dev/ttyACM0", "/dev/ttyACM0", "serial:", "can:virtual", "can::x"):
+        with pytest.raises(BridgeSpecError, match="bridge spec") as info:
+            make_bridge(bad)
+        assert isinstance(info.value, InputError) and isinstance(info.value, ValueError)
+
+
+def test_loop_url_sends_frames_but_never_drives_without_status():
+    params = BridgeParams(status_timeout_s=0.05)
+    with make_bridge("serial:loop://", params=params) as bridge:
+        bridge.send_command(0.2, 0.0)
+        wait_until(lambda: bridge.unexpected_frames > 3, what="own frames looped back")
+        with pytest.raises(BridgeTimeoutError):
+            bridge.wait_ready(0.1)
+        assert all(s.speed == 0.0 for s in bridge.sent_log)
+
+
+def test_pty_link_survives_a_host_that_never_reads(tmp_path):
+    with EmulatedJetRacerBoard(PtyLink(), status_period_s=0.001) as emu:
+        wait_until(lambda: emu.status_sent > 200, what="status with nobody listening")
+    assert os.path.exists("/dev/ptmx")
+
+
+def test_unknown_fields_are_named_in_errors():
+    assert "yaw" in str(pytest.raises(ValueError, encode_velocity, 0.0, 0.0, math.inf).value)
