@@ -1,0 +1,127 @@
+"""Replanning and tracking, the part of the drive loop that the twin validates as it is.
+
+Every time a fraction (default 10%) of the current path's length has been driven, or when there
+is no usable path, the navigator plans again from the latest scan: it moves the scan into the
+planning frame (the body frame shifted to the LiDAR's position, x still forward), asks the
+Algorithm-1 planner for a path, puts the path in the world at the pose the scan was taken from,
+and the tracker follows it. It commands a stop, and says why, whenever the planner finds no free
+path, a point lies in the stop zone, or the goal is reached. The car's drive loop and the twin's
+closed loop both call `Navigator.update`, so what the twin validates is what drives the car.
+"""
+import math
+import time
+from dataclasses import dataclass
+from typing import Optional, Sequence, Tuple
+
+import numpy as np
+
+from .planner import Plan, Planner
+from .tracker import path_to_world
+
+
+@dataclass(frozen=True)
+class NavigatorConfig:
+    replan_fraction: float = 0.1  # replan once this fraction of the current path has been driven
+    goal_tolerance_m: float = 0.5
+    planning_origin_m: Tuple[float, float] = (0.0, 0.0)  # the LiDAR's (x, y) in the body frame
+    scan_timeout_s: float = 0.5  # no scan for this long: stop (a silent LiDAR must not drive blind)
+
+    def __post_init__(self):
+        if not 0.0 < self.replan_fraction <= 1.0:
+            raise ValueError(f"replan_fraction must be in (0, 1], got {self.replan_fraction}")
+
+
+@dataclass(frozen=True)
+class NavCommand:
+    """What to send to the motors: (speed, steer) for the car, (speed, yaw rate) for diffdrive."""
+
+    speed: float
+    steer: float
+    stop_reason: Optional[str] = None  # "goal", "blocked", "safety_stop", "no_scan", or None
+    replanned: bool = False
+    plan: Optional[Plan] = None
+
+
+STOP_REASONS = ("goal", "blocked", "safety_stop", "no_scan")
+
+
+def world_to_frame(points_world: np.ndarray, pose: Sequence[float]) -> np.ndarray:
+    """World points [N, 2] -> the frame at `pose` (x, y, yaw)."""
+    p = np.asarray(points_world, dtype=np.float64).reshape(-1, 2) - np.asarray(pose[:2], dtype=np.float64)
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return np.stack([c * p[:, 0] + s * p[:, 1], -s * p[:, 0] + c * p[:, 1]], axis=1)
+
+
+class Navigator:
+    """Algorithm 1 in a loop: `update(pose, dt, scan)` -> NavCommand."""
+
+    def __init__(self, planner: Planner, tracker, goal_world: Sequence[float],
+                 config: NavigatorConfig = NavigatorConfig()):
+        self.planner = planner
+        self.tracker = tracker
+        self.config = config
+        self.goal = np.asarray(goal_world[:2], dtype=np.float64)
+        self.path_world: Optional[np.ndarray] = None
+        self.plan: Optional[Plan] = None
+        self.plan_latencies_s = []
+        self.replans = 0
+        self._path_length = 0.0
+        self._driven = 0.0
+        self._last_xy: Optional[np.ndarray] = None
+        self._since_scan = 0.0
+
+    def planning_pose(self, pose: Sequence[float]) -> Tuple[float, float, float]:
+        """World pose of the planning frame (the LiDAR's position, the body's heading)."""
+        ox, oy = self.config.planning_origin_m
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        return pose[0] + c * ox - s * oy, pose[1] + s * ox + c * oy, pose[2]
+
+    def distance_to_goal(self, pose: Sequence[float]) -> float:
+        return float(math.hypot(self.goal[0] - pose[0], self.goal[1] - pose[1]))
+
+    def _replan_due(self) -> bool:
+        if self.plan is None or not self.plan.ok or self.plan.safety_stop:
+            return True
+        return self._driven >= self.config.replan_fraction * self._path_length
+
+    def _replan(self, scan_points_body: np.ndarray, scan_pose: Sequence[float]) -> Plan:
+        frame = self.planning_pose(scan_pose)
+        ox, oy = self.config.planning_origin_m
+        points = np.asarray(scan_points_body, dtype=np.float64).reshape(-1, 2) - np.array([ox, oy])
+        goal = world_to_frame(self.goal[None], frame)[0]
+        t0 = time.perf_counter()
+        plan = self.planner.plan(points, goal)
+        self.plan_latencies_s.append(time.perf_counter() - t0)
+        self.replans += 1
+        self.plan = plan
+        self.path_world = path_to_world(plan.path, frame)
+        self._path_length = float(np.sum(np.hypot(*np.diff(self.path_world, axis=0).T)))
+        self._driven = 0.0
+        self.tracker.reset()
+        return plan
+
+    def update(self, pose: Sequence[float], dt: float, scan_points_body: Optional[np.ndarray] = None,
+               scan_pose: Optional[Sequence[float]] = None) -> NavCommand:
+        """One control tick. `scan_points_body`: the latest scan's points in the body frame, taken
+        at `scan_pose` (default: `pose`), or None when no new scan arrived since the last tick."""
+        xy = np.asarray(pose[:2], dtype=np.float64)
+        if self._last_xy is not None:
+            self._driven += float(np.hypot(*(xy - self._last_xy)))
+        self._last_xy = xy
+        if self.distance_to_goal(pose) <= self.config.goal_tolerance_m:
+            return NavCommand(0.0, 0.0, "goal")
+        replanned = False
+        self._since_scan = 0.0 if scan_points_body is not None else self._since_scan + dt
+        if self._since_scan > self.config.scan_timeout_s:
+            return NavCommand(0.0, 0.0, "no_scan", False, self.plan)
+        if scan_points_body is not None and self._replan_due():
+            self._replan(scan_points_body, pose if scan_pose is None else scan_pose)
+            replanned = True
+        if self.plan is None:
+            return NavCommand(0.0, 0.0, "no_scan")
+        if not self.plan.ok:
+            return NavCommand(0.0, 0.0, "blocked", replanned, self.plan)
+        if self.plan.safety_stop:
+            return NavCommand(0.0, 0.0, "safety_stop", replanned, self.plan)
+        speed, steer = self.tracker.update(self.path_world, pose, dt)
+        return NavCommand(float(speed), float(steer), None, replanned, self.plan)
