@@ -381,7 +381,7 @@ def _parse_pgm(data: bytes, path: str, source: str) -> np.ndarray:
         raise WorldError(source, "image", f"bad PGM header in {path}") from exc
     if data[:2] == b"P5":
         pos += 1  # the single whitespace after maxval
-        dtype = np.dtype(">u2") if maxval > 255 else np.uint8
+        dtype = np.dtype(">u2") if maxval > 255 else np.dtype(np.uint8)
         n = width * height
         arr = np.frombuffer(data, dtype=dtype, count=n, offset=pos) if len(data) - pos >= n * dtype.itemsize \
             else None

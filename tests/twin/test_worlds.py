@@ -1,0 +1,212 @@
+"""World files, map_server maps, geometry, generators, and obstacles as PyBullet bodies."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from smartbsp.cli import InputError
+from twin.generators import GENERATORS, SHIPPED_SEEDS, SOLVABLE_CLEARANCE_M, generate, shipped_world_path
+from twin.world import (
+    Box,
+    Circle,
+    Polygon,
+    World,
+    WorldError,
+    WorldGeometry,
+    free_path_exists,
+    load_map_world,
+    load_world,
+    triangulate,
+    world_from_dict,
+)
+
+VALID = {"name": "wall", "start": [0.0, 0.0, 0.0], "goal": [20.0, 0.0], "goal_tolerance": 0.5,
+         "time_limit": 120.0,
+         "obstacles": [{"type": "circle", "center": [5, 0.2], "radius": 0.3},
+                       {"type": "box", "center": [10, 0], "size": [0.2, 4.0], "yaw": 0.0},
+                       {"type": "polygon", "points": [[12, 1], [13, 1], [13, 2], [12.5, 1.5], [12, 2]]}],
+         "sensor": {"fov_deg": 120, "range_m": 0.8}, "vehicle": "jetracer"}
+
+U_SHAPE = [[0, 0], [1, 0], [1, 1], [0.8, 1], [0.8, 0.2], [0.2, 0.2], [0.2, 1], [0, 1]]
+
+
+def test_json_and_yaml_load_the_same(tmp_path):
+    yaml = pytest.importorskip("yaml")
+    j, y = tmp_path / "w.json", tmp_path / "w.yaml"
+    j.write_text(json.dumps(VALID))
+    y.write_text(yaml.safe_dump(VALID))
+    wj, wy = load_world(j), load_world(y)
+    assert wj == wy
+    assert wj.obstacles[0] == Circle((5.0, 0.2), 0.3)
+    assert wj.obstacles[1] == Box((10.0, 0.0), (0.2, 4.0), 0.0)
+    assert isinstance(wj.obstacles[2], Polygon) and wj.sensor.fov_deg == 120.0
+    assert world_from_dict(wj.to_dict()) == wj  # round trip
+
+
+def _broken(**changes):
+    d = json.loads(json.dumps(VALID))
+    for key, value in changes.items():
+        target, parts = d, key.split(".")
+        for p in parts[:-1]:
+            target = target[int(p)] if p.isdigit() else target[p]
+        if value is _DELETE:
+            del target[parts[-1]]
+        else:
+            target[int(parts[-1]) if parts[-1].isdigit() else parts[-1]] = value
+    return d
+
+
+_DELETE = object()
+
+
+@pytest.mark.parametrize("changes, field", [
+    ({"goal": _DELETE}, "goal: missing required field"),
+    ({"start": "origin"}, "start: expected a list of 3 numbers"),
+    ({"start": [0, 0]}, "start: expected 3 numbers"),
+    ({"goal_tolerance": "0.5"}, "goal_tolerance: expected a number"),
+    ({"obstacles.0.radius": -1}, "obstacles[0].radius: must be > 0"),
+    ({"obstacles.0.center": [5, True]}, "obstacles[0].center[1]: expected a number"),
+    ({"obstacles.1.size": [0.2, 0]}, "obstacles[1].size[1]: must be > 0"),
+    ({"obstacles.2.points": [[0, 0], [1, 1]]}, "obstacles[2].points: a polygon needs at least 3 points"),
+    ({"obstacles.2.points": [[0, 0], [2, 2], [2, 0], [0, 1]]}, "obstacles[2].points: polygon edges cross"),
+    ({"obstacles.1.type": "sphere"}, "obstacles[1].type: expected circle|box|polygon"),
+    ({"obstacles.1.type": _DELETE}, "obstacles[1].type: missing required field"),
+    ({"sensor.fov_deg": 400}, "sensor.fov_deg: must be <= 360"),
+    ({"vehicle": "truck"}, "vehicle: expected one of jetracer|diffdrive"),
+])
+def test_malformed_worlds_name_the_file_and_field(tmp_path, changes, field):
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(_broken(**changes)))
+    with pytest.raises(WorldError) as err:
+        load_world(path)
+    assert str(err.value).startswith(str(path) + ": ")
+    assert field in str(err.value)
+    assert isinstance(err.value, InputError)  # the CLI maps it to exit status 2
+
+
+def test_bad_json_and_yaml_and_missing_file(tmp_path):
+    path = tmp_path / "bad.json"
+    path.write_text('{"start": [0, 0, 0], "goal": [1, 0],')
+    with pytest.raises(WorldError, match=r"bad\.json: \(file\): invalid JSON"):
+        load_world(path)
+    ypath = tmp_path / "bad.yaml"
+    ypath.write_text("start: [0, 0\n")
+    with pytest.raises(WorldError, match=r"bad\.yaml: \(file\): invalid YAML"):
+        load_world(ypath)
+    with pytest.raises(WorldError, match="cannot read"):
+        load_world(tmp_path / "nope.json")
+
+
+def _write_pgm(path, pixels):
+    h, w = pixels.shape
+    path.write_bytes(b"P5\n# test map\n%d %d\n255\n" % (w, h) + pixels.astype(np.uint8).tobytes())
+
+
+def test_map_server_world_from_a_pgm(tmp_path):
+    # 20 x 10 cells at 0.1 m; origin (-1, -0.5). Black = occupied (map_server, negate 0).
+    img = np.full((10, 20), 254, dtype=np.uint8)
+    img[0, :] = 0  # top row of the image: y in [0.4, 0.5)
+    img[3:7, 12:14] = 0  # a 0.2 x 0.4 m block
+    img[8, 2] = 205  # unknown: free by default
+    _write_pgm(tmp_path / "map.pgm", img)
+    (tmp_path / "map.yaml").write_text("image: map.pgm\nresolution: 0.1\norigin: [-1.0, -0.5, 0.0]\n"
+                                       "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    w = load_map_world(tmp_path / "map.yaml", start=(-0.5, 0.0, 0.0), goal=(0.5, 0.0))
+    assert all(isinstance(o, Box) for o in w.obstacles)
+    # the top image row is one merged box; image rows 3-6 are y in [-0.2, 0.2)
+    centers = {tuple(np.round(o.center, 6)): tuple(np.round(o.size, 6)) for o in w.obstacles}
+    assert centers == {(0.0, 0.45): (2.0, 0.1), (0.3, 0.0): (0.2, 0.4)}
+    assert w.start == (-0.5, 0.0, 0.0) and w.goal == (0.5, 0.0)
+    w2 = load_map_world(tmp_path / "map.yaml", (-0.5, 0.0, 0.0), (0.5, 0.0), unknown_is_occupied=True)
+    assert len(w2.obstacles) == 3
+    (tmp_path / "bad.yaml").write_text("image: map.pgm\norigin: [0, 0, 0]\n")
+    with pytest.raises(WorldError, match=r"bad\.yaml: resolution: missing required field"):
+        load_map_world(tmp_path / "bad.yaml", (0, 0, 0), (1, 0))
+
+
+def test_map_server_world_from_a_png(tmp_path):
+    Image = pytest.importorskip("PIL.Image")
+    img = np.full((5, 5), 255, dtype=np.uint8)
+    img[2, 2] = 0
+    Image.fromarray(img).save(tmp_path / "m.png")
+    (tmp_path / "m.yaml").write_text("image: m.png\nresolution: 0.5\norigin: [0, 0, 0]\n")
+    w = load_map_world(tmp_path / "m.yaml", (0.2, 0.2, 0.0), (2.2, 2.2))
+    assert [(o.center, o.size) for o in w.obstacles] == [((1.25, 1.25), (0.5, 0.5))]
+
+
+def test_geometry_distances_and_clearance():
+    w = World(name="g", start=(0, 0, 0), goal=(5, 0),
+              obstacles=(Circle((2.0, 0.0), 0.5), Box((0.0, 3.0), (2.0, 1.0), math.pi / 2), Polygon(tuple(
+                  (x + 4.0, y - 3.0) for x, y in U_SHAPE))))
+    g = WorldGeometry(w)
+    np.testing.assert_allclose(g.distance(np.array([[0.0, 0.0], [2.0, 0.2], [0.0, 1.0], [4.5, -2.5]])),
+                               [1.5, 0.0, 1.0, 0.3], atol=1e-12)  # (4.5, -2.5) is inside the U's notch
+    car = np.array([[0.0, 0.1], [-0.2, 0.1], [-0.2, -0.1], [0.0, -0.1]])
+    assert g.polygon_clearance(car) == pytest.approx(1.5)
+    assert g.polygon_clearance(car + [1.6, 0.0]) == 0.0  # overlaps the circle
+    assert g.polygon_clearance(car + [4.6, -2.6]) == pytest.approx(0.1)  # in the notch: walls 0.1 away
+
+
+def test_triangulation_of_a_non_convex_polygon():
+    tris = triangulate(U_SHAPE)
+    assert len(tris) == len(U_SHAPE) - 2
+    pts = np.asarray(U_SHAPE, dtype=float)
+    def tri_area(a, b, c):
+        (x1, y1), (x2, y2) = pts[b] - pts[a], pts[c] - pts[a]
+        return abs(x1 * y2 - x2 * y1) / 2
+
+    area = sum(tri_area(*t) for t in tris)
+    assert area == pytest.approx(1.0 - 0.6 * 0.8)
+    assert len(triangulate(U_SHAPE[::-1])) == 6  # clockwise input too
+
+
+@pytest.mark.parametrize("name", sorted(GENERATORS))
+def test_generators_are_deterministic_solvable_and_shipped(name):
+    a, b, c = generate(name, 11), generate(name, 11), generate(name, 12)
+    assert a == b
+    assert a != c
+    assert free_path_exists(a, SOLVABLE_CLEARANCE_M)
+    geom = WorldGeometry(a)
+    # start and goal are well clear of obstacles (the car's half-length plus margin)
+    assert geom.distance(np.array([a.start[:2], a.goal])).min() > 0.5
+    for seed in SHIPPED_SEEDS:
+        assert load_world(shipped_world_path(name, seed)) == generate(name, seed)
+
+
+def test_generated_worlds_have_the_papers_settings():
+    s1 = generate("scenario1", 0)
+    assert len(s1.obstacles) >= 15 and all(1.0 < o.center[0] < 9.0 for o in s1.obstacles)
+    s2 = generate("scenario2", 0)
+    wall = s2.obstacles[0]
+    assert wall.size[1] >= 3.0 and abs(wall.center[1]) < wall.size[1] / 2  # blocks the straight line
+    t1, t2 = generate("car_test1", 0), generate("car_test2", 0)
+    assert (t1.sensor.fov_deg, t1.sensor.range_m) == (120.0, 0.8)
+    assert t1.obstacles[0].center[0] < t1.goal[0]  # the goal is behind the wall
+    assert t2.sensor.fov_deg == 180.0 and isinstance(t2.obstacles[0], Polygon)
+    assert not free_path_exists(World(name="closed", start=(0, 0, 0), goal=(3, 0),
+                                      obstacles=(Circle((3.0, 0.0), 0.5), Circle((0, 0), 0.1))), 0.3)
+
+
+def test_obstacles_in_pybullet_are_hit_by_lidar_and_contacts(client):
+    from smartbsp.lidar import LidarParams
+    from twin.sim import Twin
+
+    # a U opening toward the sensor: beams into the notch must reach its back wall (non-convex)
+    u = Polygon(tuple((2.0 - y, x - 0.5) for x, y in U_SHAPE))  # notch x in [1.0, 1.8], opens toward -x
+    world = World(name="u", start=(0.0, 0.0, 0.0), goal=(3.0, 0.0), obstacles=(u,))
+    lidar = LidarParams(beams=8, fov_deg=360, mount_x_m=0.0, mount_yaw_rad=0.0)
+    from twin.sim import TwinConfig
+
+    with Twin(world, TwinConfig(lidar=lidar), client=client) as twin:
+        ranges = twin.scan().ranges
+        assert ranges[4] == pytest.approx(1.8, abs=5e-3)  # beam 0 deg: the notch's back wall at x = 1.8
+        twin.vehicle.set_pose((0.8, 0.0, 0.0))  # nose in the notch
+        twin.command(0.3, 0.0)
+        hit = False
+        for _ in range(250):
+            twin.step_control()
+            if twin.collided():
+                hit = True
+                break
+        assert hit and twin.clearance() < 0.01
