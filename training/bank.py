@@ -1,0 +1,166 @@
+"""Five actors (and five critics) as one batched model, so one forward and one Adam step train all.
+
+The five SmartBSP actors share the architecture and differ only in their weights and target. An
+`ActorBank` keeps the conv weights of K actors stacked (conv1 [K*C,1,3,3], conv2 [K,C,3,3], i.e.
+grouped convolutions with `groups=K`) and computes them as matrix products: on a 5x5 grid padded
+with 1, a 3x3 convolution is a fixed linear map, so each layer is (weights @ a constant 0/1 tap
+table) applied to the 25 interior cells plus a bias from the taps that read the padding. That is
+2.5x faster than mkldnn's grouped convolution for these tiny tensors (forward and backward), and
+equals K separate `Actor` modules (tested to 1e-6). Adam is element-wise, so summing the K losses
+and taking one step updates each actor as its own optimizer would.
+
+`CriticBank` does the same for the critics: the two convolutions, then the 25-128-128-128-1
+layers as batched matrix products over stacked [K, in, out] weights.
+
+Initial weights follow PyTorch's default for Conv2d/Linear, U(-1/sqrt(fan_in), 1/sqrt(fan_in)) for
+weights and biases, drawn from an explicit torch.Generator.
+"""
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from smartbsp.grid import SECTORS
+
+from .networks import ACTOR_VARIANTS, Actor
+
+GRID = 5
+
+
+def _uniform(shape, fan_in: int, generator: torch.Generator) -> nn.Parameter:
+    bound = 1.0 / math.sqrt(fan_in)
+    return nn.Parameter((torch.rand(shape, generator=generator, dtype=torch.float32) * 2.0 - 1.0) * bound)
+
+
+def _tap_tables():
+    """(S [9, 25*25], P [9, 25]): tap t of output cell p reads interior cell q (S[t, q*25+p] = 1)
+    or the padding (P[t, p] = 1), for a 3x3 kernel over a 5x5 grid padded by one cell."""
+    s = torch.zeros(9, GRID * GRID, GRID * GRID)
+    pad = torch.zeros(9, GRID * GRID)
+    for p in range(GRID * GRID):
+        r, c = divmod(p, GRID)
+        for t in range(9):
+            rr, cc = r + t // 3 - 1, c + t % 3 - 1
+            if 0 <= rr < GRID and 0 <= cc < GRID:
+                s[t, rr * GRID + cc, p] = 1.0
+            else:
+                pad[t, p] = 1.0
+    return s.reshape(9, -1), pad
+
+
+_TAPS, _PAD_TAPS = _tap_tables()
+
+
+def _conv_first(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Grouped 3x3 conv of grid x [N, 25] (one input channel shared by all groups), padded with 1:
+    w [J, 1, 3, 3], b [J] -> [N, J, 25]."""
+    w9 = w.reshape(w.shape[0], 9)
+    dense = (w9 @ _TAPS).view(-1, GRID * GRID, GRID * GRID).transpose(0, 1).reshape(GRID * GRID, -1)
+    bias = (w9 @ _PAD_TAPS + b.view(-1, 1)).reshape(1, -1)
+    return torch.addmm(bias, x, dense).view(x.shape[0], w.shape[0], GRID * GRID)
+
+
+def _conv_grouped(h: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Grouped 3x3 conv, one output channel per group, input padded with 1:
+    h [K, N, C*25] (group k's C channels), w [K, C, 3, 3], b [K] -> [K, N, 25]."""
+    k, c = w.shape[0], w.shape[1]
+    w9 = w.reshape(k * c, 9)
+    dense = (w9 @ _TAPS).view(k, c * GRID * GRID, GRID * GRID)
+    bias = (w9 @ _PAD_TAPS).view(k, c, GRID * GRID).sum(dim=1) + b.view(k, 1)
+    return torch.baddbmm(bias.unsqueeze(1), h, dense)
+
+
+def _conv_body(grid: torch.Tensor, w1, b1, w2, b2, groups: int) -> torch.Tensor:
+    """conv1 (1 -> C per group), ReLU, conv2 (C -> 1 per group): grid [N,1,5,5] -> [K, N, 25]."""
+    n = grid.shape[0]
+    h = F.relu(_conv_first(grid.reshape(n, GRID * GRID), w1, b1))  # [N, K*C, 25]
+    h = h.view(n, groups, -1).transpose(0, 1)  # [K, N, C*25]
+    return _conv_grouped(h, w2, b2)
+
+
+class ActorBank(nn.Module):
+    """K actors: grid [N,1,5,5] -> logits [N, K, 5 rows, 5 columns] (all actors see the same grids)."""
+
+    def __init__(self, variant: str = "paper", channels: int = 20, actors: int = SECTORS,
+                 generator: torch.Generator = None):
+        super().__init__()
+        if variant not in ACTOR_VARIANTS:
+            raise ValueError(f"unknown actor variant {variant!r}; choose from {ACTOR_VARIANTS}")
+        if generator is None:
+            generator = torch.Generator().manual_seed(0)
+        self.variant = variant
+        self.channels = channels
+        self.actors = actors
+        k, c = actors, channels
+        self.w1 = _uniform((k * c, 1, 3, 3), 9, generator)
+        self.b1 = _uniform((k * c,), 9, generator)
+        self.w2 = _uniform((k, c, 3, 3), 9 * c, generator)
+        self.b2 = _uniform((k,), 9 * c, generator)
+
+    def logits(self, grid: torch.Tensor) -> torch.Tensor:
+        z = _conv_body(grid, self.w1, self.b1, self.w2, self.b2, self.actors)  # [K, N, 25]
+        z = z.transpose(0, 1).reshape(grid.shape[0], self.actors, GRID, GRID)
+        return F.relu(z) if self.variant == "paper" else z
+
+    def forward(self, grid: torch.Tensor) -> torch.Tensor:
+        """probs [N, K, 5, 5], each column a softmax over the 5 rows."""
+        return torch.softmax(self.logits(grid), dim=2)
+
+    def to_actors(self):
+        """K separate `Actor` modules with this bank's weights (what checkpoints and ONNX use)."""
+        c = self.channels
+        out = []
+        for k in range(self.actors):
+            actor = Actor(self.variant, c)
+            with torch.no_grad():
+                actor.conv1.weight.copy_(self.w1[k * c:(k + 1) * c])
+                actor.conv1.bias.copy_(self.b1[k * c:(k + 1) * c])
+                actor.conv2.weight.copy_(self.w2[k:k + 1])
+                actor.conv2.bias.copy_(self.b2[k:k + 1])
+            out.append(actor.eval())
+        return out
+
+    @classmethod
+    def from_actors(cls, actors) -> "ActorBank":
+        """A bank holding copies of the weights of `actors` (same variant and channels)."""
+        first = actors[0]
+        if any(a.variant != first.variant or a.channels != first.channels for a in actors):
+            raise ValueError("all actors of a bank need the same variant and channels")
+        bank = cls(first.variant, first.channels, len(actors))
+        with torch.no_grad():
+            bank.w1.copy_(torch.cat([a.conv1.weight for a in actors]))
+            bank.b1.copy_(torch.cat([a.conv1.bias for a in actors]))
+            bank.w2.copy_(torch.cat([a.conv2.weight for a in actors]))
+            bank.b2.copy_(torch.cat([a.conv2.bias for a in actors]))
+        return bank
+
+
+class CriticBank(nn.Module):
+    """K critics: grid [N,1,5,5] -> estimated cost [N, K] (the `Critic` architecture, stacked)."""
+
+    def __init__(self, channels: int = 10, hidden: int = 128, actors: int = SECTORS,
+                 generator: torch.Generator = None):
+        super().__init__()
+        if generator is None:
+            generator = torch.Generator().manual_seed(0)
+        k, c, h = actors, channels, hidden
+        self.actors = actors
+        self.w1 = _uniform((k * c, 1, 3, 3), 9, generator)
+        self.b1 = _uniform((k * c,), 9, generator)
+        self.w2 = _uniform((k, c, 3, 3), 9 * c, generator)
+        self.b2 = _uniform((k,), 9 * c, generator)
+        sizes = [GRID * GRID, h, h, h, 1]
+        self.weights = nn.ParameterList(
+            [_uniform((k, n_in, n_out), n_in, generator) for n_in, n_out in zip(sizes[:-1], sizes[1:])])
+        self.biases = nn.ParameterList(
+            [_uniform((k, 1, n_out), n_in, generator) for n_in, n_out in zip(sizes[:-1], sizes[1:])])
+
+    def forward(self, grid: torch.Tensor) -> torch.Tensor:
+        h = F.relu(_conv_body(grid, self.w1, self.b1, self.w2, self.b2, self.actors))  # [K, N, 25]
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            h = torch.baddbmm(b, h, w)
+            if i < last:
+                h = F.relu(h)
+        return h[..., 0].transpose(0, 1)  # [N, K]

@@ -1,0 +1,92 @@
+"""Train the five SmartBSP actors with PPO and write a checkpoints folder.
+
+A preset gives every hyperparameter (`paper`: the published schedule; `default`: the shipped one,
+see docs/training.md); any field can then be overridden. An interrupted run resumes from its last
+checkpoint when started again with the same arguments.
+
+Examples:
+  smartbsp train --out runs/default
+  smartbsp train --out runs/paper --preset paper --seed 8 --variant linear
+  smartbsp evaluate --checkpoints runs/default --dataset authors --dataset mixed --dataset density:0.2
+"""
+import dataclasses
+import logging
+
+from smartbsp.cli import InputError
+
+log = logging.getLogger("smartbsp.train")
+
+# TrainConfig field -> (flag, type, help); every field is settable.
+_FLAGS = {
+    "seed": (int, "seed of the dataset, initial weights and sampling"),
+    "dataset": (str, "training grids: authors, mixed or density:P"),
+    "grids": (int, "number of training grids"),
+    "epochs": (int, "passes over the training grids"),
+    "batch_size": (int, "grids per PPO batch"),
+    "samples_per_grid": (int, "paths sampled per grid and actor in a batch"),
+    "updates": (int, "Adam steps per batch"),
+    "lr": (float, "Adam learning rate (actor and critic)"),
+    "lr_schedule": (str, "constant or linear (decay to 0)"),
+    "clip": (float, "PPO clip epsilon"),
+    "entropy_coef": (float, "column-entropy bonus weight"),
+    "surrogate": (str, "cost (correct clipped bound) or published (the authors' min, for comparison)"),
+    "variant": (str, "actor variant: paper (final ReLU) or linear"),
+    "channels": (int, "actor hidden channels"),
+    "critic_channels": (int, "critic conv channels"),
+    "critic_hidden": (int, "critic hidden width"),
+    "cost": (str, "cost weights preset: paper or authors"),
+    "checkpoint_every": (int, "batches between resumable checkpoints"),
+}
+
+
+def add_arguments(parser):
+    from .config import PRESETS
+
+    parser.add_argument("--out", required=True, metavar="DIR", help="checkpoints folder to write")
+    parser.add_argument("--preset", default="default", choices=sorted(PRESETS),
+                        help="hyperparameter preset (default: default)")
+    for name, (kind, text) in _FLAGS.items():
+        parser.add_argument("--" + name.replace("_", "-"), dest=name, type=kind, default=None,
+                            help=text + " (default: the preset's)")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch CPU threads (default 1: fastest for these tiny tensors)")
+    parser.add_argument("--restart", action="store_true",
+                        help="discard an unfinished or finished run in --out instead of resuming it")
+    parser.add_argument("--keep-state", action="store_true",
+                        help="keep the resumable train_state.pt (optimizer, critic) after the run")
+    parser.add_argument("--eval-grids", type=int, default=2000,
+                        help="held-out authors grids scored into checkpoint.json (0 to skip)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def config_from_args(args):
+    from .config import preset
+
+    base = preset(args.preset)
+    changes = {name: getattr(args, name) for name in _FLAGS if getattr(args, name, None) is not None}
+    try:
+        return dataclasses.replace(base, **changes)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+
+
+def run(args) -> int:
+    import torch
+
+    from .train import train
+
+    cfg = config_from_args(args)
+    if args.threads < 1:
+        raise InputError(f"--threads must be >= 1, got {args.threads}")
+    torch.set_num_threads(args.threads)
+    log.info("preset %s: %s", args.preset, cfg)
+    out = train(cfg, args.out, progress=not args.no_progress, restart=args.restart,
+                keep_state=args.keep_state, eval_grids=args.eval_grids, extra_meta={"preset": args.preset})
+    from .checkpoints import read_meta
+
+    heldout = read_meta(out).get("metrics", {}).get("heldout")
+    if heldout:
+        log.info("held-out authors success per actor: %s",
+                 " ".join(f"{s:.4f}" for s in heldout["success_rate"]))
+    log.info("wrote %s", out)
+    return 0

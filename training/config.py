@@ -1,0 +1,110 @@
+"""The one training configuration (a frozen dataclass) and its named presets.
+
+`paper` is the published schedule (Table 1 of the paper and the authors' code): batches of 10
+grids, 3 epochs over 10,000 `authors` grids, Adam at 0.001 for actor and critic, clip 0.2, five
+updates per batch, seed 7. `default` is the schedule this project ships (docs/training.md says
+why it differs). Every field can be overridden from `smartbsp train`.
+"""
+import dataclasses
+from dataclasses import dataclass
+
+from smartbsp.cost import COST_PRESETS
+from smartbsp.datasets import make_grids
+
+from .networks import ACTOR_VARIANTS
+
+SURROGATES = ("cost", "published")
+LR_SCHEDULES = ("constant", "linear")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyperparameters of one PPO run that trains the five actors (target sectors 0..4) together."""
+
+    seed: int = 7                    # dataset, initial weights, action sampling: everything
+    dataset: str = "authors"         # training grids: authors, mixed or density:P (smartbsp.datasets)
+    grids: int = 10000               # training grids, reused every epoch (shuffled per epoch)
+    epochs: int = 3                  # passes over the training grids
+    batch_size: int = 10             # grids per PPO batch (one sampled path per grid and actor)
+    samples_per_grid: int = 1        # paths sampled per grid and actor in a batch (1 = the paper)
+    updates: int = 5                 # gradient steps on each batch (the paper's n_updates_per_iteration)
+    lr: float = 1e-3                 # Adam learning rate, actor and critic
+    lr_schedule: str = "constant"    # constant, or linear decay to 0 over the run
+    clip: float = 0.2                # PPO ratio clip epsilon
+    entropy_coef: float = 0.0        # weight of the column-entropy bonus (0 = the paper)
+    surrogate: str = "cost"          # "cost": the pessimistic bound for a cost; "published": the authors' min
+    variant: str = "paper"           # actor variant: paper (final ReLU) or linear (training/networks.py)
+    channels: int = 20               # actor hidden channels (20 = the paper's 381 parameters)
+    critic_channels: int = 10        # critic conv channels
+    critic_hidden: int = 128         # critic hidden layer width
+    cost: str = "paper"              # cost weights preset (smartbsp.cost.COST_PRESETS)
+    checkpoint_every: int = 500      # batches between resumable checkpoints
+
+    def __post_init__(self):
+        positive = ("grids", "epochs", "batch_size", "samples_per_grid", "updates", "channels",
+                    "critic_channels", "critic_hidden", "checkpoint_every")
+        for name in positive:
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if self.grids < self.batch_size:
+            raise ValueError(f"grids ({self.grids}) must be at least batch_size ({self.batch_size})")
+        if not self.lr > 0.0:
+            raise ValueError(f"lr must be positive, got {self.lr}")
+        if not 0.0 < self.clip < 1.0:
+            raise ValueError(f"clip must be in (0, 1), got {self.clip}")
+        if self.entropy_coef < 0.0:
+            raise ValueError(f"entropy_coef must be >= 0, got {self.entropy_coef}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        if self.surrogate not in SURROGATES:
+            raise ValueError(f"surrogate must be one of {SURROGATES}, got {self.surrogate!r}")
+        if self.variant not in ACTOR_VARIANTS:
+            raise ValueError(f"variant must be one of {ACTOR_VARIANTS}, got {self.variant!r}")
+        if self.cost not in COST_PRESETS:
+            raise ValueError(f"cost must be one of {sorted(COST_PRESETS)}, got {self.cost!r}")
+        make_grids(self.dataset, 0, 0)  # raises ValueError on an unknown dataset name
+
+    @property
+    def batches_per_epoch(self) -> int:
+        """Full batches per epoch (a last partial batch is dropped, as a fixed batch shape is faster)."""
+        return self.grids // self.batch_size
+
+    @property
+    def total_batches(self) -> int:
+        return self.epochs * self.batches_per_epoch
+
+    @property
+    def total_updates(self) -> int:
+        return self.total_batches * self.updates
+
+    @property
+    def grids_seen(self) -> int:
+        """Grid visits over the run (per actor): epochs x the grids used per epoch."""
+        return self.total_batches * self.batch_size
+
+    def replace(self, **changes) -> "TrainConfig":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, doc: dict) -> "TrainConfig":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(doc) - names)
+        if unknown:
+            raise ValueError(f"unknown TrainConfig fields {unknown}")
+        return cls(**doc)
+
+
+PRESETS = {
+    "paper": TrainConfig(),
+    "default": TrainConfig(),  # replaced below once measured; see docs/training.md
+}
+
+
+def preset(name: str) -> TrainConfig:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose from {sorted(PRESETS)}")
+    return PRESETS[name]
