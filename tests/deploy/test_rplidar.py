@@ -1,0 +1,294 @@
+"""RPLIDAR protocol against hand-written bytes, a fuzzed sample decoder, and the driver end to end
+against the emulated RPLIDAR; the UDP scan source."""
+import math
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from deploy.emulators import EmulatedRPLidar, LidarState, PtyLink, TcpLink
+from deploy.lidar import (
+    LidarError,
+    LidarSpecError,
+    LidarTimeoutError,
+    RPLidar,
+    RPLidarParams,
+    SampleDecoder,
+    ScanAssembler,
+    UdpScanSender,
+    UdpScanSource,
+    encode_scan_datagram,
+    make_scan,
+    make_scan_source,
+    to_body_angle,
+)
+from deploy.lidar.protocol import (
+    CMD_GET_HEALTH,
+    CMD_SCAN,
+    CMD_STOP,
+    SCAN_DESCRIPTOR,
+    DeviceHealth,
+    decode_descriptor,
+    encode_sample,
+    request,
+)
+from smartbsp.cli import InputError
+
+# Hand-written from the protocol description:
+# start sample, quality 15, angle 90.0 deg (q6 = 5760 = 0b10110100_0000000), 1000.0 mm (q2 4000 = 0x0FA0)
+# byte0 = 15 << 2 | 0b01 = 0x3D; byte1 = (5760 & 0x7F) << 1 | 1 = 0x01; byte2 = 5760 >> 7 = 45 = 0x2D
+SAMPLE_START = bytes([0x3D, 0x01, 0x2D, 0xA0, 0x0F])
+# not a start, quality 63, angle 359.984375 deg (q6 23039 = 0x59FF), no return (0)
+# byte0 = 63 << 2 | 0b10 = 0xFE; byte1 = (0x7F << 1) | 1 = 0xFF; byte2 = 23039 >> 7 = 179 = 0xB3
+SAMPLE_LAST = bytes([0xFE, 0xFF, 0xB3, 0x00, 0x00])
+
+
+def wait_until(predicate, timeout=3.0, what="condition"):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError("timed out waiting for " + what)
+        time.sleep(0.005)
+
+
+def test_requests_and_scan_descriptor_byte_by_byte():
+    assert request(CMD_STOP) == b"\xa5\x25"
+    assert request(CMD_SCAN) == b"\xa5\x20"
+    assert request(CMD_GET_HEALTH) == b"\xa5\x52"
+    # length 5, mode 1 (multiple): 0x40000005 little-endian, type 0x81
+    assert SCAN_DESCRIPTOR == bytes([0xA5, 0x5A, 0x05, 0x00, 0x00, 0x40, 0x81])
+    d = decode_descriptor(SCAN_DESCRIPTOR)
+    assert (d.length, d.mode, d.type) == (5, 1, 0x81)
+    assert decode_descriptor(b"\xa5\x5b\x05\x00\x00\x40\x81") is None
+
+
+def test_samples_byte_by_byte():
+    assert encode_sample(True, 15, 90.0, 1000.0) == SAMPLE_START
+    assert encode_sample(False, 63, 359.984375, 0.0) == SAMPLE_LAST
+    dec = SampleDecoder(lock_samples=1)
+    a, b = dec.feed(SAMPLE_START + SAMPLE_LAST)
+    assert (a.start, a.quality, a.angle_deg, a.distance_mm) == (True, 15, 90.0, 1000.0)
+    assert (b.start, b.quality, b.angle_deg, b.distance_mm) == (False, 63, 359.984375, 0.0)
+
+
+def test_body_frame_is_counter_clockwise():
+    # RPLIDAR 90 deg clockwise = the sensor's right = -pi/2 in REP-103
+    assert to_body_angle(90.0) == pytest.approx(-math.pi / 2)
+    assert to_body_angle(270.0) == pytest.approx(math.pi / 2)
+    assert to_body_angle(0.0, mount_yaw_rad=math.pi) == pytest.approx(-math.pi)
+
+
+def test_bad_samples_are_skipped_and_counted_by_reason():
+    both_flags = bytes([0x3F]) + SAMPLE_START[1:]  # S == not-S
+    no_check = bytes([SAMPLE_START[0], 0x00]) + SAMPLE_START[2:]
+    big_angle = bytes([0x3D, 0x01, 0xB4, 0x00, 0x00])  # q6 = 180 << 7 = 23040 = 360 deg
+    good = [encode_sample(False, 10, a, 1000.0) for a in (1.0, 2.0, 3.0)]
+    for bad, reason in ((both_flags, "bad_start_flag"), (no_check, "bad_check_bit"),
+                        (big_angle, "bad_angle")):
+        dec = SampleDecoder()
+        out = dec.feed(b"".join(good) + bad + b"".join(good))
+        assert [s.angle_deg for s in out] == [1.0, 2.0, 3.0] * 2, reason
+        assert dec.counters[reason] >= 1
+        assert dec.counters["samples"] == 6 and dec.buffered == 0
+        assert dec.counters["resync_bytes"] == 5
+
+
+def test_a_misaligned_stream_relocks_on_the_real_samples():
+    good = b"".join(encode_sample(k == 0, 10, k * 10.0, 1234.0) for k in range(20))
+    dec = SampleDecoder()
+    out = dec.feed(good[2:])  # joined mid-sample
+    assert [s.angle_deg for s in out] == [k * 10.0 for k in range(1, 20)]
+    assert dec.counters["resync_bytes"] == 3
+
+
+def test_assembler_builds_sorted_body_frame_scans_with_nan():
+    asm = ScanAssembler(min_samples=2)
+    dec = SampleDecoder()
+    stream = encode_sample(False, 5, 10.0, 500.0)  # before the first start: dropped
+    stream += encode_sample(True, 10, 0.0, 1000.0) + encode_sample(False, 10, 90.0, 2000.0)
+    stream += encode_sample(False, 10, 180.0, 0.0) + encode_sample(False, 10, 270.0, 4000.0)
+    stream += encode_sample(True, 10, 0.0, 1000.0)  # closes the scan
+    scans = asm.add(dec.feed(stream), 1.0)
+    assert len(scans) == 1 and asm.counters["partial_scans"] == 1
+    s = scans[0]
+    assert np.all(np.diff(s.angles) > 0)
+    expected = {0.0: 1.0, -math.pi / 2: 2.0, -math.pi: math.nan, math.pi / 2: 4.0}
+    for a, r in zip(s.angles, s.ranges):
+        key = min(expected, key=lambda k: abs(k - a))
+        assert a == pytest.approx(key, abs=1e-6)
+        assert (math.isnan(r) and math.isnan(expected[key])) or r == pytest.approx(expected[key])
+    assert asm.counters["invalid_distance"] == 1
+    with pytest.raises(ValueError):
+        s.ranges[0] = 1.0  # read-only
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=600), st.integers(1, 40))
+def test_fuzz_sample_decoder_never_raises(data, chunk):
+    dec, asm = SampleDecoder(), ScanAssembler(min_samples=1)
+    total = 0
+    for i in range(0, len(data), chunk):
+        samples = dec.feed(data[i:i + chunk])
+        for s in samples:
+            assert 0.0 <= s.angle_deg < 360.0 and 0 <= s.quality <= 63
+        total += len(samples)
+        for scan in asm.add(samples, 0.0):
+            assert np.all((scan.angles >= -math.pi) & (scan.angles < math.pi))
+    assert total * 5 + dec.counters["resync_bytes"] + dec.buffered == len(data)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.booleans(), st.integers(0, 63), st.floats(0, 359.98), st.floats(0, 16000)),
+                min_size=3, max_size=40),
+       st.binary(max_size=12), st.integers(0, 4))
+def test_fuzz_real_samples_after_garbage_are_recovered(samples, junk, cut):
+    good = [encode_sample(*s) for s in samples]
+    stream = junk + b"".join(good)
+    stream = stream[: len(stream) - cut]  # a truncated tail
+    dec = SampleDecoder()
+    out = dec.feed(stream)
+    # without garbage every sample comes out; after garbage the decoder re-locks within a few
+    # samples and everything after that is the real stream
+    expect = [encode_sample(*s) for s in samples[: len(samples) - (1 if cut else 0)]]
+    got = [encode_sample(s.start, s.quality, s.angle_deg, s.distance_mm) for s in out]
+    if not junk:
+        assert got == expect
+    m = max(0, len(expect) - len(junk) - 6)
+    if m:
+        assert got[-m:] == expect[-m:]
+
+
+def _ring_world(radius=2.0, n=720, blocked=None):
+    angles = np.linspace(-math.pi, math.pi, n, endpoint=False)
+    ranges = np.full(n, radius)
+    if blocked is not None:
+        ranges[np.abs(angles - blocked) < 0.2] = np.inf  # no return there
+    return angles, ranges
+
+
+@pytest.fixture
+def fresh_state():
+    angles, ranges = _ring_world(blocked=math.pi / 2)  # nothing on the left
+    ranges = ranges.copy()
+    ranges[np.abs(angles) < 0.1] = 0.5  # an obstacle straight ahead
+    return lambda now: LidarState(angles, ranges, stamp=now)
+
+
+@pytest.mark.parametrize("kind", ["pty", "tcp"])
+def test_driver_against_emulator_gives_whole_scans_in_body_frame(kind, fresh_state):
+    link = PtyLink() if kind == "pty" else TcpLink()
+    with EmulatedRPLidar(link, fresh_state, samples_per_rev=180, rev_hz=25.0) as emu:
+        with RPLidar(emu.url) as lidar:
+            scan = lidar.read_scan(timeout=2.0)
+            scan = lidar.read_scan(timeout=2.0)
+            assert len(scan) == 180
+            assert lidar.info.model == 24 and lidar.health == DeviceHealth(0, 0)
+            ahead = np.abs(scan.angles) < 0.05
+            assert np.allclose(scan.ranges[ahead], 0.5, atol=1e-3)
+            left = np.abs(scan.angles - math.pi / 2) < 0.1
+            assert np.all(np.isnan(scan.ranges[left]))
+            right = np.abs(scan.angles + math.pi / 2) < 0.1
+            assert np.allclose(scan.ranges[right], 2.0, atol=1e-3)
+            assert lidar.counters["samples"] >= 360 and lidar.counters["scans"] >= 2
+        assert emu.requests[:1] == [CMD_STOP] and CMD_SCAN in emu.requests
+        wait_until(lambda: emu.requests[-1] == CMD_STOP, what="STOP on close")
+        assert not emu.scanning
+
+
+def test_pty_has_no_dtr_and_the_driver_copes(fresh_state):
+    with EmulatedRPLidar(PtyLink(), fresh_state, samples_per_rev=90, rev_hz=40.0) as emu:
+        with RPLidar(emu.url) as lidar:
+            lidar.read_scan(timeout=2.0)
+            assert lidar.motor_control is False
+
+
+def test_garbage_mid_stream_is_counted_and_scans_continue(fresh_state):
+    with EmulatedRPLidar(PtyLink(), fresh_state, samples_per_rev=120, rev_hz=40.0) as emu:
+        with RPLidar(emu.url) as lidar:
+            lidar.read_scan(timeout=2.0)
+            emu.inject(bytes([0x00, 0x13, 0xFF, 0x3F, 0x00, 0x07]))
+            emu.inject(b"\x00\x00\x00")
+            for _ in range(3):
+                scan = lidar.read_scan(timeout=2.0)
+            assert lidar.decoder.counters["resync_bytes"] > 0
+            assert len(scan) == 120
+            ahead = np.abs(scan.angles) < 0.05
+            assert np.allclose(scan.ranges[ahead], 0.5, atol=1e-3)
+
+
+def test_stalled_state_pauses_samples_then_resumes():
+    angles, ranges = _ring_world()
+    clock = {"stamp": 0.0, "frozen": False}
+
+    def scan_fn(now):
+        if not clock["frozen"]:
+            clock["stamp"] = now
+        return LidarState(angles, ranges, clock["stamp"])
+
+    with EmulatedRPLidar(PtyLink(), scan_fn, samples_per_rev=90, rev_hz=40.0, watchdog_s=0.1) as emu:
+        with RPLidar(emu.url) as lidar:
+            lidar.read_scan(timeout=2.0)
+            clock["frozen"] = True
+            wait_until(lambda: emu.stalled, what="emulator watchdog")
+            with pytest.raises(LidarTimeoutError, match="rplidar"):
+                lidar.read_scan(timeout=0.1)
+                lidar.read_scan(timeout=0.1)
+            clock["frozen"] = False
+            lidar.read_scan(timeout=2.0)
+            assert not emu.stalled
+
+
+def test_port_that_disappears_surfaces_as_lidar_error(fresh_state):
+    link = PtyLink()
+    with EmulatedRPLidar(link, fresh_state, samples_per_rev=90, rev_hz=40.0) as emu:
+        lidar = RPLidar(emu.url)
+        with lidar:
+            lidar.read_scan(timeout=2.0)
+            link.unplug()
+            with pytest.raises(LidarError, match="rplidar") as info:
+                for _ in range(50):
+                    lidar.read_scan(timeout=0.5)
+            assert not isinstance(info.value, LidarTimeoutError)
+
+
+def test_health_error_refuses_to_start(fresh_state):
+    with EmulatedRPLidar(PtyLink(), fresh_state, health=DeviceHealth(2, 0x8001)) as emu:
+        with pytest.raises(LidarError, match="health error, code 0x8001"):
+            RPLidar(emu.url).open()
+
+
+def test_silent_port_times_out_naming_it():
+    link = PtyLink()
+    try:
+        with pytest.raises(LidarTimeoutError, match=link.url):
+            RPLidar(link.url, RPLidarParams(response_timeout_s=0.1)).open()
+    finally:
+        link.close()
+
+
+def test_udp_scan_source_roundtrip_and_bad_datagrams():
+    with UdpScanSource(0) as src:
+        assert src.port > 0
+        scan = make_scan([0.5, -0.5, 0.0], [1.0, float("nan"), 2.0], [1, 2, 3], 5.0)
+        with UdpScanSender(src.port) as tx:
+            tx.send_raw(b"junk")
+            tx.send_raw(encode_scan_datagram(scan)[:-1])
+            wait_until(lambda: src.counters["datagrams"] >= 2, what="bad datagrams")
+            tx.send(scan)
+            got = src.read_scan(timeout=2.0)
+    assert np.allclose(got.angles, [-0.5, 0.0, 0.5])
+    assert np.isnan(got.ranges[0]) and list(got.ranges[1:]) == [2.0, 1.0]
+    assert list(got.quality) == [2, 3, 1]
+    assert src.counters["bad_magic"] == 1 and src.counters["bad_length"] == 1
+
+
+def test_scan_source_specs():
+    assert isinstance(make_scan_source("rplidar:///dev/ttyUSB0"), RPLidar)
+    assert make_scan_source("rplidar:socket://127.0.0.1:9").url == "socket://127.0.0.1:9"
+    assert isinstance(make_scan_source("udp://127.0.0.1:9000"), UdpScanSource)
+    for bad in ("lidar:/dev/x", "udp://127.0.0.1", "rplidar:"):
+        with pytest.raises(LidarSpecError) as info:
+            make_scan_source(bad)
+        assert isinstance(info.value, InputError)
