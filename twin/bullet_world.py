@@ -22,7 +22,8 @@ def build_ground(client) -> int:
 def build_obstacles(client, world: World, height: float = OBSTACLE_HEIGHT_M) -> List[int]:
     """Static bodies for every obstacle; returns their body ids.
 
-    Circles are cylinders, boxes are boxes, polygons (convex or not) are split by ear clipping into
+    Circles are cylinders (collision: capsules, see below), boxes are boxes, polygons (convex or
+    not) are split by ear clipping into
     triangles, each extruded as a convex prism. Many boxes (a map_server map) are packed into
     compound bodies of up to 64 boxes.
     """
@@ -32,7 +33,10 @@ def build_obstacles(client, world: World, height: float = OBSTACLE_HEIGHT_M) -> 
     boxes = [o for o in world.obstacles if isinstance(o, Box)]
     for o in world.obstacles:
         if isinstance(o, Circle):
-            shape = c.createCollisionShape(c.GEOM_CYLINDER, radius=o.radius, height=height)
+            # A vertical capsule whose straight part spans the whole obstacle height is, for z in
+            # [0, height], exactly the cylinder; Bullet ray-casts it 3.5x faster than a cylinder
+            # (bench/twin_rtf.py). The caps stick out below the ground and above the top.
+            shape = c.createCollisionShape(c.GEOM_CAPSULE, radius=o.radius, height=height)
             vis = c.createVisualShape(c.GEOM_CYLINDER, radius=o.radius, length=height, rgbaColor=[0.6, 0.3, 0.2, 1])
             ids.append(c.createMultiBody(0, shape, vis, basePosition=[o.center[0], o.center[1], z]))
         elif isinstance(o, Polygon):

@@ -42,6 +42,18 @@ class TwinConfig:
     gravity_mps2: float = 9.81
     obstacle_height_m: float = OBSTACLE_HEIGHT_M
     gui: bool = False
+    # Bullet's default 50 solver iterations cost ~3x the step time for no measurable gain here:
+    # with 10 the turning radius at full lock moves by 0.5% (bench/twin_rtf.py, docs/benchmarks.md).
+    solver_iterations: int = 10
+    solver_residual_threshold: float = 1e-4
+
+
+def configure_client(client, config: TwinConfig) -> None:
+    """Gravity, time step and solver settings of `config` on a (fresh or reset) client."""
+    client.setGravity(0.0, 0.0, -config.gravity_mps2)
+    client.setTimeStep(config.timing.dt)
+    client.setPhysicsEngineParameter(numSolverIterations=config.solver_iterations,
+                                     solverResidualThreshold=config.solver_residual_threshold)
 
 
 @dataclass(frozen=True)
@@ -78,8 +90,7 @@ class Twin:
             self.world = world
         c, cfg = self.client, self.config
         c.resetSimulation()
-        c.setGravity(0.0, 0.0, -cfg.gravity_mps2)
-        c.setTimeStep(self.timing.dt)
+        configure_client(c, cfg)
         self.ground_id = build_ground(c)
         self.obstacle_ids: List[int] = build_obstacles(c, self.world, cfg.obstacle_height_m)
         self._obstacle_set = frozenset(self.obstacle_ids)

@@ -141,6 +141,7 @@ class AckermannCar(BulletVehicle):
     def _reset_commands(self) -> None:
         self.target_speed = self.target_steer = 0.0
         self.speed = self.steer = 0.0  # applied (rate-limited) values
+        self._sent: Optional[Tuple[float, float]] = None
 
     def command(self, speed: float, steer: float) -> None:
         p = self.params
@@ -160,6 +161,10 @@ class AckermannCar(BulletVehicle):
         p = self.params
         self.speed = _approach(self.speed, self.target_speed, p.max_accel_mps2 * dt)
         self.steer = _approach(self.steer, self.target_steer, p.max_steer_rate_radps * dt)
+        sent = (self.speed, self.steer)
+        if sent == self._sent:
+            return  # motors keep their last targets; skip two API calls per step at steady state
+        self._sent = sent
         left, right = self.wheel_angle_commands()
         diff = p.track_m * math.tan(self.steer) / (2.0 * p.wheelbase_m)
         w = self.speed / p.wheel_radius_m
@@ -194,6 +199,7 @@ class DiffDriveRobot(BulletVehicle):
     def _reset_commands(self) -> None:
         self.target_speed = self.target_yaw_rate = 0.0
         self.speed = self.yaw_rate = 0.0
+        self._sent: Optional[Tuple[float, float]] = None
 
     def command(self, speed: float, yaw_rate: float) -> None:
         p = self.params
@@ -204,6 +210,10 @@ class DiffDriveRobot(BulletVehicle):
         p = self.params
         self.speed = _approach(self.speed, self.target_speed, p.max_accel_mps2 * dt)
         self.yaw_rate = _approach(self.yaw_rate, self.target_yaw_rate, p.max_yaw_accel_radps2 * dt)
+        sent = (self.speed, self.yaw_rate)
+        if sent == self._sent:
+            return
+        self._sent = sent
         wl, wr = diffdrive_wheel_speeds(self.speed, self.yaw_rate, p.wheelbase_m, p.wheel_radius_m)
         c = self.client
         c.setJointMotorControlArray(self.body_id, list(self._wheel_idx), c.VELOCITY_CONTROL,

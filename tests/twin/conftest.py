@@ -9,9 +9,10 @@ def client():
     """A fresh headless PyBullet client per test (no module-global state)."""
     from pybullet_utils.bullet_client import BulletClient
 
+    from twin.sim import TwinConfig, configure_client
+
     c = BulletClient(connection_mode=pybullet.DIRECT)
-    c.setGravity(0, 0, -9.81)
-    c.setTimeStep(1.0 / 250.0)
+    configure_client(c, TwinConfig())  # the twin's own engine settings (250 Hz, solver)
     yield c
     c.disconnect()
 
