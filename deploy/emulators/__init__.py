@@ -9,12 +9,18 @@ Each takes its state from a callback and enforces its own watchdog. The serial o
 :class:`PtyLink` (a pseudo-terminal, optionally behind a stable symlink), a :class:`TcpLink`
 (``socket://127.0.0.1:PORT`` for pyserial) or a :class:`SerialUrlLink` (any pyserial URL).
 """
+from .can_board import CanBoardCommand, CanBoardState, EmulatedCanBoard, SlcanTcpPeer, follow_command
 from .jetracer_board import BoardCommand, EmulatedJetRacerBoard, KinematicBoardModel
 from .links import ByteLink, PtyLink, SerialUrlLink, TcpLink
 from .rplidar import EmulatedRPLidar, LidarState
 
 __all__ = [
     "BoardCommand",
+    "CanBoardCommand",
+    "CanBoardState",
+    "EmulatedCanBoard",
+    "SlcanTcpPeer",
+    "follow_command",
     "ByteLink",
     "EmulatedJetRacerBoard",
     "EmulatedRPLidar",

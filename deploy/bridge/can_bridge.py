@@ -1,0 +1,183 @@
+"""CAN motor bridge: messages from deploy/jetracer_can.dbc, encoded with cantools, sent with
+python-can on any interface (socketcan, slcan, virtual, ...).
+
+HostCommand (0x100, 20 ms): speed (m/s), steer (rad), counter. HostHeartbeat (0x710, 100 ms).
+The controller answers BoardStatus (0x101, 20 ms: wheel speed, steering angle, fault bits) and
+BoardHeartbeat (0x711). Odometry is integrated on the host from wheel speed and steering angle
+with the bicycle model. Received frames that do not decode are counted in ``rx_counters``.
+"""
+import logging
+import math
+import os
+import time
+from typing import Callable, Optional
+
+from smartbsp.vehicle import VehicleParams
+
+from .base import BridgeDisconnectedError, BridgeParams, MotorBridge, Odometry
+
+log = logging.getLogger(__name__)
+
+DBC_PATH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "jetracer_can.dbc")
+FAULT_SIGNALS = ("fault_watchdog", "fault_overcurrent", "fault_undervoltage", "fault_overtemp", "fault_sequence")
+HEARTBEAT_STATES = {"init": 0, "driving": 1, "stopped": 2, "fault": 3}
+
+
+def load_dbc(path: Optional[str] = None):
+    """The cantools database of the JetRacer CAN messages."""
+    import cantools
+
+    return cantools.database.load_file(path or DBC_PATH)
+
+
+def bus_options(interface: str, channel: str, bitrate: int) -> dict:
+    """Explicit python-can options per interface (no **kwargs passthrough)."""
+    if interface == "virtual":
+        return {"receive_own_messages": False}
+    if interface == "socketcan":
+        return {}  # the bit rate is the kernel's (ip link set can0 type can bitrate ...)
+    if interface == "slcan":
+        # python-can waits 2 s after opening a serial adapter; a TCP peer needs no wait
+        return {"bitrate": bitrate, "sleep_after_open": 0.0 if channel.startswith("socket://") else 2.0}
+    return {"bitrate": bitrate}
+
+
+class CanOdometry:
+    """Integrates wheel speed and steering angle (bicycle model, midpoint yaw) into a pose."""
+
+    def __init__(self, wheelbase_m: float, max_gap_s: float = 0.5):
+        self.wheelbase_m, self.max_gap_s = wheelbase_m, max_gap_s
+        self.reset()
+
+    def reset(self) -> None:
+        self.x = self.y = self.yaw = 0.0
+        self._t = None  # type: Optional[float]
+
+    def update(self, speed: float, steer: float, t: float) -> Odometry:
+        w = speed * math.tan(steer) / self.wheelbase_m
+        dt = 0.0 if self._t is None else t - self._t
+        if not 0.0 <= dt <= self.max_gap_s:
+            dt = 0.0
+        self._t = t
+        mid = self.yaw + 0.5 * w * dt
+        self.x += speed * math.cos(mid) * dt
+        self.y += speed * math.sin(mid) * dt
+        self.yaw = math.atan2(math.sin(self.yaw + w * dt), math.cos(self.yaw + w * dt))
+        return Odometry(self.x, self.y, self.yaw, speed, w, t)
+
+
+class CanBridge(MotorBridge):
+    """Bridge to a CAN motor controller through python-can ``interface`` and ``channel``."""
+
+    def __init__(
+        self,
+        interface: str,
+        channel: str,
+        vehicle: Optional[VehicleParams] = None,
+        params: Optional[BridgeParams] = None,
+        bitrate: int = 500000,
+        dbc_path: Optional[str] = None,
+        clock: Callable[[], float] = time.monotonic,
+    ):
+        super().__init__(vehicle=vehicle, params=params, clock=clock)
+        self.interface, self.channel, self.bitrate = interface, channel, bitrate
+        self.name = f"can {interface}:{channel}"
+        self.db = load_dbc(dbc_path)
+        self._cmd = self.db.get_message_by_name("HostCommand")
+        self._hb = self.db.get_message_by_name("HostHeartbeat")
+        self._status_id = self.db.get_message_by_name("BoardStatus").frame_id
+        self._board_hb_id = self.db.get_message_by_name("BoardHeartbeat").frame_id
+        self._hb_period = (self._hb.cycle_time or 100) / 1000.0
+        self._next_hb = 0.0
+        self._counter = 0
+        self._hb_counter = 0
+        self._bus = None
+        self._odom = CanOdometry(self.vehicle.wheelbase_m)
+        self.board_faults = frozenset()  # type: FrozenSet[str]
+        self.board_state = None  # type: Optional[str]
+        self.rx_counters = {"status": 0, "heartbeat": 0, "unknown_id": 0, "bad_frame": 0}
+
+    def _open_link(self) -> None:
+        import can
+
+        self._bus = can.Bus(interface=self.interface, channel=self.channel,
+                            **bus_options(self.interface, self.channel, self.bitrate))
+
+    def _close_link(self) -> None:
+        bus, self._bus = self._bus, None
+        if bus is not None:
+            bus.shutdown()
+
+    def _odometry_reset(self) -> None:
+        self._odom.reset()
+
+    def _send(self, message, data: dict) -> None:
+        import can
+
+        bus = self._bus
+        if bus is None:
+            raise BridgeDisconnectedError(f"{self.name}: bus is closed")
+        frame = can.Message(arbitration_id=message.frame_id, data=message.encode(data), is_extended_id=False)
+        try:
+            bus.send(frame, timeout=0.05)
+        except (can.CanError, OSError) as exc:
+            raise BridgeDisconnectedError(f"{self.name}: send {message.name} failed: {exc}") from exc
+
+    def _write_command(self, speed: float, steer: float, yaw_rate: float) -> None:
+        self._send(self._cmd, {"speed": speed, "steer": steer, "counter": self._counter})
+        self._counter = (self._counter + 1) & 0xFF
+
+    def _on_tick(self, now: float) -> None:
+        if now < self._next_hb:
+            return
+        self._next_hb = now + self._hb_period
+        sent = self.last_sent
+        state = "driving" if sent is not None and sent.reason == "command" else "stopped"
+        self._send(self._hb, {"state": HEARTBEAT_STATES[state], "counter": self._hb_counter})
+        self._hb_counter = (self._hb_counter + 1) & 0xFF
+
+    def _read(self, timeout: float) -> None:
+        import can
+
+        bus = self._bus
+        if bus is None:
+            raise BridgeDisconnectedError(f"{self.name}: bus is closed")
+        deadline = self._clock() + timeout
+        while True:
+            try:
+                msg = bus.recv(timeout=max(0.0, deadline - self._clock()))
+            except (can.CanError, OSError) as exc:
+                raise BridgeDisconnectedError(f"{self.name}: receive failed: {exc}") from exc
+            if msg is None:
+                return
+            self._handle(msg)
+            if self._clock() >= deadline:
+                return
+
+    def _handle(self, msg) -> None:
+        if msg.is_error_frame or msg.is_remote_frame:
+            self.rx_counters["bad_frame"] += 1
+            return
+        if msg.arbitration_id not in (self._status_id, self._board_hb_id):
+            self.rx_counters["unknown_id"] += 1
+            return
+        try:
+            values = self.db.decode_message(msg.arbitration_id, bytes(msg.data), decode_choices=False)
+        except Exception:  # noqa: BLE001 - cantools raises several types for short/odd frames
+            self.rx_counters["bad_frame"] += 1
+            return
+        if msg.arbitration_id == self._board_hb_id:
+            self.rx_counters["heartbeat"] += 1
+            names = {v: k for k, v in HEARTBEAT_STATES.items()}
+            self.board_state = names.get(int(values["state"]), "unknown")
+            return
+        self.rx_counters["status"] += 1
+        faults = frozenset(name for name in FAULT_SIGNALS if values[name])
+        if faults != self.board_faults:
+            if faults:
+                log.warning("%s: motor controller reports %s", self.name, ", ".join(sorted(faults)))
+            else:
+                log.info("%s: motor controller faults cleared", self.name)
+            self.board_faults = faults
+        self._on_odometry(self._odom.update(float(values["wheel_speed"]), float(values["steer_angle"]),
+                                            self._clock()))
