@@ -1,0 +1,294 @@
+"""The five actors under onnxruntime: load a models folder, check it against the contract, run all five at once.
+
+A models folder (DESIGN.md, "ONNX actor files") holds `manifest.json` and one ONNX file per actor:
+input `grid` float32 [N,1,5,5], output `probs` float32 [N,5,5], dynamic batch, opset 13, IR version 7,
+no external data. `load_actors` checks all of it (manifest format, grid geometry against the
+configured sensor, the five target sectors, every file's sha256, opset, IR version, names, shapes,
+and that each column of `probs` is a softmax over the rows) and raises `ModelsError`, naming the
+file, on the first thing that is wrong.
+
+The planner needs all five actors every cycle, so they run as one graph in one onnxruntime call:
+grid [N,1,5,5] -> probs [N, 5 actors, 5 rows, 5 columns]. `smartbsp export` ships that graph as
+`merged.onnx` (an extra manifest key, `merged`); for a folder without it the five files are
+composed into one graph here, byte by byte (`deploy.onnx_wire`, no `onnx` package needed). Either
+way the merged graph is checked against the five files on fixed grids at load time.
+
+Run-time imports: onnxruntime, numpy and the standard library only (Python 3.8, numpy 1.19,
+onnxruntime 1.10 or later); no torch, no scipy, no onnx.
+"""
+import hashlib
+import json
+import logging
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import onnxruntime as ort
+
+from smartbsp.cli import InputError
+from smartbsp.grid import RINGS, SECTORS, GridSpec
+from smartbsp.paths import probs_to_choices
+
+from . import onnx_wire
+
+log = logging.getLogger("smartbsp.deploy.actors")
+
+DEFAULT_MODELS = Path(__file__).resolve().parent / "models"
+MANIFEST = "manifest.json"
+FORMAT = "smartbsp.models/1"
+OPSET = 13
+IR_VERSION = 7
+INPUT_NAME = "grid"
+OUTPUT_NAME = "probs"
+INPUT_SHAPE = (1, SECTORS, RINGS)  # after the batch dimension
+ACTOR_SHAPE = (SECTORS, RINGS)
+MERGED_SHAPE = (SECTORS, SECTORS, RINGS)  # actor, row, column
+DEFAULT_PROVIDERS = ("CPUExecutionProvider",)
+CHECK_TOL = 1e-5  # merged graph against the five files, and softmax column sums, at load time
+
+Provider = Union[str, Tuple[str, Dict[str, str]]]
+
+
+class ModelsError(InputError):
+    """A models folder that does not follow the contract; the message starts with the offending file."""
+
+
+def check_grids() -> np.ndarray:
+    """The fixed grids [N,5,5] checked at load: all free, all occupied, each single occupied and single
+    free cell, and 64 seeded random grids."""
+    eye = np.eye(SECTORS * RINGS, dtype=np.float32).reshape(-1, SECTORS, RINGS)
+    rng = np.random.default_rng(20240613)
+    random = (rng.random((64, SECTORS, RINGS)) >= 0.3).astype(np.float32)
+    return np.concatenate([np.ones((1, SECTORS, RINGS), np.float32), np.zeros((1, SECTORS, RINGS), np.float32),
+                           1.0 - eye, eye, random])
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _session_options(threads: int) -> "ort.SessionOptions":
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    return opts
+
+
+def _check_providers(providers: Sequence[Provider]) -> List[Provider]:
+    available = ort.get_available_providers()
+    out = []
+    for p in providers:
+        name = p[0] if isinstance(p, (tuple, list)) else p
+        if name not in available:
+            raise InputError(f"onnxruntime provider {name!r} is not available here (available: {', '.join(available)})")
+        out.append(tuple(p) if isinstance(p, (tuple, list)) else p)
+    return out
+
+
+def _dims_text(shape) -> str:
+    return "[" + ", ".join(str(d) for d in shape) + "]"
+
+
+def _check_io(path: Path, session, item_in: Sequence[int], item_out: Sequence[int]) -> None:
+    """Names, element types and shapes of the one input and the one output, batch dimension dynamic."""
+    for kind, args, name, item in (("input", session.get_inputs(), INPUT_NAME, item_in),
+                                   ("output", session.get_outputs(), OUTPUT_NAME, item_out)):
+        if len(args) != 1:
+            names = ", ".join(a.name for a in args)
+            raise ModelsError(f"{path}: has {len(args)} {kind}s ({names}); the contract has one, {name!r}")
+        arg = args[0]
+        want = f"{name!r} float32 [N, {', '.join(str(d) for d in item)}]"
+        if arg.name != name:
+            raise ModelsError(f"{path}: {kind} is named {arg.name!r}; the contract's {kind} is {want}")
+        if arg.type != "tensor(float)":
+            raise ModelsError(f"{path}: {kind} {name!r} has type {arg.type}; the contract's {kind} is {want}")
+        shape = list(arg.shape)
+        if len(shape) != 1 + len(item) or [int(d) if isinstance(d, int) else d for d in shape[1:]] != list(item):
+            raise ModelsError(f"{path}: {kind} {name!r} has shape {_dims_text(shape)}; the contract's {kind} is {want}")
+        if isinstance(shape[0], int):
+            raise ModelsError(f"{path}: {kind} {name!r} has a fixed batch dimension {shape[0]}; "
+                              f"the contract's batch dimension is dynamic ({want})")
+
+
+class OnnxActors:
+    """The five actors of a models folder under onnxruntime (see `load_actors`)."""
+
+    def __init__(self, folder: Path, manifest: dict, merged, merged_source: str, files: Sequence,
+                 providers: Sequence[Provider]):
+        self.folder = folder
+        self.manifest = manifest
+        self.merged_source = merged_source  # "merged.onnx" (shipped) or "composed" (built at load)
+        self.providers = tuple(providers)
+        self._merged = merged
+        self._files = tuple(files)
+        self._out = [merged.get_outputs()[0].name]
+
+    @property
+    def session_providers(self) -> List[str]:
+        """The providers onnxruntime actually uses for the merged graph, in priority order."""
+        return self._merged.get_providers()
+
+    @staticmethod
+    def _as_input(grids) -> np.ndarray:
+        x = np.asarray(grids, dtype=np.float32)
+        if x.ndim < 2 or x.shape[-2:] != (SECTORS, RINGS) or (x.ndim == 4 and x.shape[1] != 1) or x.ndim > 4:
+            raise ValueError(f"grids must be [N,5,5] or [N,1,5,5], got shape {x.shape}")
+        return np.ascontiguousarray(x.reshape(-1, 1, SECTORS, RINGS))
+
+    def probs(self, grids) -> np.ndarray:
+        """probs float32 [N, 5 actors, 5 rows, 5 columns] of grids [N,5,5] or [N,1,5,5]: one onnxruntime call."""
+        return self._merged.run(self._out, {INPUT_NAME: self._as_input(grids)})[0]
+
+    def probs_per_file(self, grids) -> np.ndarray:
+        """The same from the five actor files run one by one (CPU), for verification."""
+        x = self._as_input(grids)
+        return np.stack([s.run([OUTPUT_NAME], {INPUT_NAME: x})[0] for s in self._files], axis=1)
+
+
+def _read_manifest(folder: Path, spec: GridSpec) -> dict:
+    path = folder / MANIFEST
+    if not folder.is_dir():
+        raise ModelsError(f"{folder}: not a directory (expected a models folder with {MANIFEST})")
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ModelsError(f"{path}: not found (is {folder} a models folder from `smartbsp export`?)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ModelsError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(doc, dict):
+        raise ModelsError(f"{path}: must hold a JSON object, found {type(doc).__name__}")
+    if doc.get("format") != FORMAT:
+        raise ModelsError(f"{path}: field 'format' is {doc.get('format')!r}, expected {FORMAT!r}")
+    grid = doc.get("grid")
+    try:
+        matches = spec.matches(grid)
+    except (KeyError, TypeError, ValueError, AttributeError):
+        raise ModelsError(f"{path}: field 'grid' must be like {json.dumps(spec.to_dict())}, found {grid!r}") from None
+    if not matches:
+        raise ModelsError(f"{path}: models were trained for grid {json.dumps(grid)}, but the configured sensor "
+                          f"gives {json.dumps(spec.to_dict())}")
+    actors = doc.get("actors")
+    listed = actors if isinstance(actors, list) else []
+    sectors = [a.get("target_sector") if isinstance(a, dict) else None for a in listed]
+    if not all(type(k) is int for k in sectors) or sorted(sectors) != list(range(SECTORS)):
+        raise ModelsError(f"{path}: field 'actors' must list target sectors 0..{SECTORS - 1} once each")
+    for entry in actors:
+        for key in ("path", "sha256"):
+            if not isinstance(entry.get(key), str):
+                raise ModelsError(f"{path}: actor {entry['target_sector']} has no string field {key!r}")
+    merged = doc.get("merged")
+    if merged is not None and not (isinstance(merged, dict) and isinstance(merged.get("path"), str)
+                                   and isinstance(merged.get("sha256"), str)):
+        raise ModelsError(f"{path}: field 'merged' must be {{\"path\": ..., \"sha256\": ...}}, found {merged!r}")
+    return doc
+
+
+def _read_onnx(folder: Path, entry: dict, what: str) -> Tuple[Path, bytes]:
+    """The bytes of a listed ONNX file, after the hash, wire-format, IR and opset checks."""
+    rel = Path(entry["path"])
+    path = folder / rel
+    if rel.is_absolute() or ".." in rel.parts:
+        raise ModelsError(f"{folder / MANIFEST}: {what} path {entry['path']!r} must be a plain name inside the folder")
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise ModelsError(f"{path}: missing ({what}, listed in {folder / MANIFEST})") from None
+    except OSError as exc:
+        raise ModelsError(f"{path}: cannot be read ({exc})") from None
+    digest = _sha256(data)
+    if digest != entry["sha256"].lower():
+        raise ModelsError(f"{path}: sha256 is {digest}, but {MANIFEST} lists {entry['sha256']} "
+                          f"(file changed or truncated after export)")
+    try:
+        info = onnx_wire.read_model(data)
+    except onnx_wire.WireError as exc:
+        raise ModelsError(f"{path}: not a valid ONNX file ({exc})") from None
+    if info.ir_version != IR_VERSION:
+        raise ModelsError(f"{path}: IR version {info.ir_version}; the contract needs IR version {IR_VERSION} "
+                          f"(onnxruntime 1.10 and TensorRT 8.2 on the Jetson)")
+    if info.opsets.get("") != OPSET or len(info.opsets) != 1:
+        found = ", ".join(f"{d or 'ai.onnx'} {v}" for d, v in sorted(info.opsets.items())) or "none"
+        raise ModelsError(f"{path}: opset imports {found}; the contract needs opset {OPSET} of the default "
+                          f"ONNX domain only (TensorRT 8.2 parses up to 13)")
+    if info.external_data:
+        raise ModelsError(f"{path}: keeps tensors in external data files; the contract needs a single file")
+    return path, data
+
+
+def _session(path: Path, data: bytes, opts, providers):
+    try:
+        return ort.InferenceSession(data, sess_options=opts, providers=list(providers))
+    except Exception as exc:  # onnxruntime raises its own exception types, by version
+        raise ModelsError(f"{path}: onnxruntime cannot load it ({str(exc).strip()})") from None
+
+
+def _check_softmax(path: Path, probs: np.ndarray, axis: int) -> None:
+    if not np.all(np.isfinite(probs)):
+        raise ModelsError(f"{path}: output {OUTPUT_NAME!r} is not finite on the check grids")
+    err = float(np.max(np.abs(probs.sum(axis=axis) - 1.0)))
+    if err > CHECK_TOL:
+        raise ModelsError(f"{path}: columns of {OUTPUT_NAME!r} do not sum to 1 over the rows "
+                          f"(off by {err:.2e}); the contract's output is a softmax over the 5 rows")
+
+
+def _check_merged(path: Path, merged: np.ndarray, files: np.ndarray) -> float:
+    """The merged graph against the five files on the check grids: max abs diff and argmax (ties exempt)."""
+    diff = float(np.max(np.abs(merged - files)))
+    if diff > CHECK_TOL:
+        raise ModelsError(f"{path}: differs from the five actor files by {diff:.2e} (> {CHECK_TOL:g}) "
+                          f"on the check grids")
+    a_files, a_merged = probs_to_choices(files), probs_to_choices(merged)
+    if np.any(a_files != a_merged):
+        p = np.moveaxis(files[..., 1:], -2, -1)  # [..., column, row]
+        margin = (np.take_along_axis(p, a_files[..., None], -1) - np.take_along_axis(p, a_merged[..., None], -1))
+        worst = float(margin.max())
+        if worst > CHECK_TOL:
+            raise ModelsError(f"{path}: picks other rows than the five actor files on the check grids "
+                              f"(probability margin up to {worst:.2e})")
+    return diff
+
+
+def load_actors(models_dir=DEFAULT_MODELS, spec: GridSpec = GridSpec(), providers: Optional[Sequence[Provider]] = None,
+                threads: int = 1) -> OnnxActors:
+    """Load and check a models folder; the merged graph runs on `providers` (default CPU) with `threads`.
+
+    Raises ModelsError (an InputError: exit status 2 on the command line) naming the file at fault.
+    The five per-actor files always run on the CPU provider, for the checks and `probs_per_file`.
+    """
+    folder = Path(models_dir)
+    providers = _check_providers(DEFAULT_PROVIDERS if providers is None else providers)
+    if threads < 1:
+        raise InputError(f"threads must be >= 1, got {threads}")
+    manifest = _read_manifest(folder, spec)
+    cpu_opts = _session_options(threads)
+    grids = check_grids()
+    x = grids.reshape(-1, *INPUT_SHAPE)
+    files, file_bytes, file_probs = [], [], []
+    for entry in sorted(manifest["actors"], key=lambda a: a["target_sector"]):
+        path, data = _read_onnx(folder, entry, f"actor {entry['target_sector']}")
+        session = _session(path, data, cpu_opts, DEFAULT_PROVIDERS)
+        _check_io(path, session, INPUT_SHAPE, ACTOR_SHAPE)
+        probs = session.run([OUTPUT_NAME], {INPUT_NAME: x})[0]
+        _check_softmax(path, probs, axis=1)
+        files.append(session)
+        file_bytes.append(data)
+        file_probs.append(probs)
+    opts = _session_options(threads)
+    if manifest.get("merged") is not None:
+        path, data = _read_onnx(folder, manifest["merged"], "merged graph")
+        source = manifest["merged"]["path"]
+    else:
+        path = folder / "(five actor files, composed at load)"
+        try:
+            data = onnx_wire.compose(file_bytes, INPUT_NAME, INPUT_SHAPE, OUTPUT_NAME, ACTOR_SHAPE)
+        except onnx_wire.WireError as exc:
+            raise ModelsError(f"{folder}: the five actor files cannot be composed into one graph ({exc})") from None
+        source = "composed"
+    merged = _session(path, data, opts, providers)
+    _check_io(path, merged, INPUT_SHAPE, MERGED_SHAPE)
+    diff = _check_merged(path, merged.run([OUTPUT_NAME], {INPUT_NAME: x})[0], np.stack(file_probs, axis=1))
+    log.debug("%s: merged graph (%s) equals the five files to %.1e on %d check grids; providers %s",
+              folder, source, diff, len(grids), merged.get_providers())
+    return OnnxActors(folder, manifest, merged, source, files, providers)

@@ -1,0 +1,182 @@
+"""Export a checkpoints folder to a models folder: five ONNX actor files, merged.onnx, manifest.json.
+
+`export(checkpoints, out) -> Path`:
+1. load the trained actors (`training.checkpoints.load_actors`, hashes checked);
+2. build each actor's graph with `onnx.helper` from its weights (`training.onnx_graph`), write it
+   atomically (temporary file, then rename);
+3. re-open each file from disk and check it against the contract: `onnx.checker` (full check, with
+   shape inference), opset 13, IR version 7, single file, input `grid` [N,1,5,5] and output
+   `probs` [N,5,5] with a dynamic batch dimension;
+4. build the merged graph of all five from the weights read back from those files, write and check it;
+5. run torch and onnxruntime on the load-time check grids plus 1,000 random ones (a quick parity
+   check; `smartbsp verify` is the full one) and fail if they differ by more than 1e-5;
+6. write manifest.json last, so a folder with a manifest is always complete.
+"""
+import hashlib
+import json
+import logging
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import onnx
+import torch
+
+from smartbsp.cli import InputError
+from smartbsp.grid import RINGS, SECTORS, GridSpec
+
+from . import onnx_graph
+from .checkpoints import META, load_actors, sha256_of
+
+log = logging.getLogger("smartbsp.export")
+
+FORMAT = "smartbsp.models/1"
+MANIFEST = "manifest.json"
+MERGED = "merged.onnx"
+QUICK_TOL = 1e-5
+QUICK_SAMPLES = 1000
+
+
+class ExportError(RuntimeError):
+    """An exported file does not follow the contract (a bug in the export, not bad input)."""
+
+
+def actor_file(k: int) -> str:
+    return f"actor_{k}.onnx"
+
+
+def _dims(value_info) -> list:
+    return [d.dim_param or "?" if not d.HasField("dim_value") else d.dim_value
+            for d in value_info.type.tensor_type.shape.dim]
+
+
+def check_file(path: Path, out_item_shape) -> onnx.ModelProto:
+    """Re-open an exported file and check it against the contract; returns the model."""
+    model = onnx.load(str(path), load_external_data=False)
+    try:
+        onnx.checker.check_model(model, full_check=True)
+    except onnx.checker.ValidationError as exc:
+        raise ExportError(f"{path}: onnx.checker: {exc}") from None
+    problems = []
+    if model.ir_version != onnx_graph.IR_VERSION:
+        problems.append(f"IR version {model.ir_version}, not {onnx_graph.IR_VERSION}")
+    opsets = {(o.domain or "ai.onnx"): o.version for o in model.opset_import}
+    if opsets != {"ai.onnx": onnx_graph.OPSET}:
+        problems.append(f"opsets {opsets}, not ai.onnx {onnx_graph.OPSET} only")
+    if any(t.data_location == onnx.TensorProto.EXTERNAL or len(t.external_data) for t in model.graph.initializer):
+        problems.append("external data")
+    ios = (("input", model.graph.input, onnx_graph.INPUT_NAME, [1, SECTORS, RINGS]),
+           ("output", model.graph.output, onnx_graph.OUTPUT_NAME, list(out_item_shape)))
+    for kind, args, name, item in ios:
+        if len(args) != 1 or args[0].name != name:
+            problems.append(f"{kind}s {[a.name for a in args]}, not [{name!r}]")
+            continue
+        if args[0].type.tensor_type.elem_type != onnx.TensorProto.FLOAT:
+            problems.append(f"{kind} {name!r} is not float32")
+        dims = _dims(args[0])
+        if dims[1:] != item or not isinstance(dims[0], str):
+            problems.append(f"{kind} {name!r} has shape {dims}, not [N, {', '.join(map(str, item))}]")
+    if problems:
+        raise ExportError(f"{path}: " + "; ".join(problems))
+    return model
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write to a temporary file beside `path`, then rename; readable by all (package data), less umask."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-" + path.name)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def _write_model(path: Path, model: onnx.ModelProto) -> str:
+    data = model.SerializeToString()
+    write_atomic(path, data)
+    return hashlib.sha256(data).hexdigest()
+
+
+def _quick_parity(actors, folder: Path):
+    """(max abs difference torch vs onnxruntime, files and merged, number of grids) on fixed and random grids."""
+    import onnxruntime as ort
+
+    from deploy.actors import check_grids
+
+    rng = np.random.default_rng(0)
+    grids = np.concatenate([check_grids(), (rng.random((QUICK_SAMPLES, SECTORS, RINGS)) >= 0.25).astype(np.float32)])
+    x = grids.reshape(-1, 1, SECTORS, RINGS)
+    with torch.no_grad():
+        xt = torch.from_numpy(x)
+        ref = torch.stack([a(xt) for a in actors], dim=1).numpy()
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+
+    def run(name):
+        session = ort.InferenceSession(str(folder / name), sess_options=opts, providers=["CPUExecutionProvider"])
+        return session.run(None, {onnx_graph.INPUT_NAME: x})[0]
+
+    files = np.stack([run(actor_file(k)) for k in range(len(actors))], axis=1)
+    diff = max(float(np.abs(files - ref).max()), float(np.abs(run(MERGED) - ref).max()))
+    if not diff <= QUICK_TOL:
+        raise ExportError(f"{folder}: onnxruntime differs from torch by {diff:.2e} (> {QUICK_TOL:g})")
+    return diff, len(grids)
+
+
+def export(checkpoints, out) -> Path:
+    """Write the models folder `out` from the checkpoints folder `checkpoints`; returns `out`."""
+    checkpoints, out = Path(checkpoints), Path(out)
+    actors, meta = load_actors(checkpoints)
+    if not meta.get("complete", True):
+        log.warning("%s: checkpoint.json says training is not complete; exporting the last checkpoint",
+                    checkpoints)
+    grid = meta.get("grid") or GridSpec().to_dict()
+    try:
+        GridSpec(float(grid["fov_deg"]), float(grid["range_m"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{checkpoints / META}: field 'grid' is not a grid geometry ({exc})") from None
+    if (int(grid.get("sectors", SECTORS)), int(grid.get("rings", RINGS))) != (SECTORS, RINGS):
+        raise InputError(f"{checkpoints / META}: grid {grid} is not {SECTORS} sectors x {RINGS} rings")
+    entries, weights = [], []
+    for k, actor in enumerate(actors):
+        path = out / actor_file(k)
+        digest = _write_model(path, onnx_graph.actor_model(onnx_graph.actor_weights(actor), f"smartbsp_actor_{k}"))
+        model = check_file(path, [SECTORS, RINGS])
+        weights.append(onnx_graph.weights_from_model(model))
+        source = sorted(meta["actors"], key=lambda a: a["target_sector"])[k]
+        entries.append({"target_sector": k, "path": actor_file(k), "sha256": digest,
+                        "source": {"path": source["path"], "sha256": sha256_of(checkpoints / source["path"])}})
+    merged_digest = _write_model(out / MERGED, onnx_graph.merged_model(weights))
+    check_file(out / MERGED, [len(actors), SECTORS, RINGS])
+    diff, n_checked = _quick_parity(actors, out)
+    log.info("%s: %d actor files and %s written and checked (opset %d, IR %d); torch vs onnxruntime %.1e",
+             out, len(actors), MERGED, onnx_graph.OPSET, onnx_graph.IR_VERSION, diff)
+    skip = {"format", "actors", "variant", "channels", "grid", "cost", "metrics"}
+    manifest = {
+        "format": FORMAT,
+        "grid": {"fov_deg": float(grid["fov_deg"]), "range_m": float(grid["range_m"]), "sectors": SECTORS,
+                 "rings": RINGS},
+        "actors": entries,
+        "merged": {"path": MERGED, "sha256": merged_digest, "output": "probs [N, actor, row, column]",
+                   "built_from": [e["path"] for e in entries]},
+        "onnx": {"opset": onnx_graph.OPSET, "ir_version": onnx_graph.IR_VERSION,
+                 "input": "grid float32 [N,1,5,5]", "output": "probs float32 [N,5,5]",
+                 "builder": onnx_graph.PRODUCER, "onnx": onnx.__version__, "torch": torch.__version__},
+        "variant": meta.get("variant"),
+        "channels": meta.get("channels"),
+        "cost": meta.get("cost"),
+        "metrics": meta.get("metrics"),
+        "training": {key: value for key, value in meta.items() if key not in skip},
+        "source": {"checkpoints": str(checkpoints), "checkpoint_json_sha256": sha256_of(checkpoints / META),
+                   "actors": [e["source"] for e in entries]},
+        "export_check": {"max_abs_diff_torch_onnxruntime": diff, "grids": n_checked},
+    }
+    write_atomic(out / MANIFEST, (json.dumps(manifest, indent=2) + "\n").encode())
+    return out
