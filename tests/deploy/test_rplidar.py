@@ -149,15 +149,17 @@ def test_fuzz_real_samples_after_garbage_are_recovered(samples, junk, cut):
     stream = stream[: len(stream) - cut]  # a truncated tail
     dec = SampleDecoder()
     out = dec.feed(stream)
-    # without garbage every sample comes out; after garbage the decoder re-locks within a few
-    # samples and everything after that is the real stream
+    # without garbage every sample comes out, in order, except up to two at the very end that wait
+    # in the buffer for the bytes confirming the lock; after garbage the decoder re-locks within
+    # a few samples and from there on returns the real stream
     expect = [encode_sample(*s) for s in samples[: len(samples) - (1 if cut else 0)]]
     got = [encode_sample(s.start, s.quality, s.angle_deg, s.distance_mm) for s in out]
     if not junk:
-        assert got == expect
-    m = max(0, len(expect) - len(junk) - 6)
-    if m:
-        assert got[-m:] == expect[-m:]
+        assert got == expect[: len(got)] and len(got) >= len(expect) - 2
+    m = len(expect) - len(junk) - 8
+    if m > 0:
+        run = expect[-(m + 2):-2]
+        assert any(got[i:i + len(run)] == run for i in range(len(got) - len(run) + 1))
 
 
 def _ring_world(radius=2.0, n=720, blocked=None):
