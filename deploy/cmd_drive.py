@@ -1,0 +1,89 @@
+"""Drive the car: LiDAR + Algorithm 1 (ONNX actors) + path tracker + motor bridge, to a goal.
+
+The goal is given in metres relative to the car's pose at start (x forward, y left). Any error,
+Ctrl-C or SIGTERM commands zero speed and centred steering before the program exits.
+
+Examples:
+  smartbsp drive --bridge serial:///dev/ttyACM0 --lidar rplidar:///dev/ttyUSB0 --goal 3 0
+  smartbsp drive --bridge can:socketcan:can0 --lidar udp://127.0.0.1:9500 --goal 2 1 --planner exact
+"""
+import logging
+import math
+
+log = logging.getLogger("smartbsp.drive")
+
+
+def add_arguments(parser):
+    parser.add_argument("--bridge", required=True, metavar="SPEC",
+                        help="motor bridge: serial:///dev/ttyACM0, serial:socket://HOST:PORT, can:socketcan:can0, "
+                             "can:slcan:/dev/ttyACM0, can:virtual:CH")
+    parser.add_argument("--lidar", required=True, metavar="SPEC",
+                        help="scan source: rplidar:///dev/ttyUSB0, rplidar:socket://HOST:PORT, udp://127.0.0.1:PORT")
+    parser.add_argument("--goal", required=True, nargs=2, type=float, metavar=("X", "Y"),
+                        help="goal in metres relative to the car at start (x forward, y left)")
+    parser.add_argument("--planner", choices=["smartbsp", "exact"], default="smartbsp",
+                        help="smartbsp: the ONNX actors (default); exact: score all 625 paths")
+    parser.add_argument("--models", metavar="DIR", help="models folder (default: the shipped models)")
+    parser.add_argument("--providers", default="CPUExecutionProvider",
+                        help="comma-separated onnxruntime providers, e.g. "
+                             "TensorrtExecutionProvider,CUDAExecutionProvider")
+    parser.add_argument("--tracker", choices=["pid", "pure_pursuit"], default="pure_pursuit")
+    parser.add_argument("--speed", type=float, default=0.3, help="cruise speed, m/s (default 0.3)")
+    parser.add_argument("--fov-deg", type=float, default=100.0, help="planner field of view (default 100)")
+    parser.add_argument("--range-m", type=float, default=3.0, help="planner range (default 3.0)")
+    parser.add_argument("--lidar-mount", nargs=3, type=float, metavar=("X", "Y", "YAW_DEG"), default=None,
+                        help="LiDAR mount in the body frame (default: the JetRacer kit, 0.06 0 180)")
+    parser.add_argument("--replan-fraction", type=float, default=0.1, help="replan after this fraction of the path")
+    parser.add_argument("--goal-tolerance", type=float, default=0.3, help="metres (default 0.3)")
+    parser.add_argument("--time-limit", type=float, default=300.0, help="seconds (default 300)")
+
+
+def build_planner(kind, models, spec, providers=None):
+    """The Algorithm-1 planner with the shipped or given models, or the exact planner alone."""
+    from .planner import Planner, PlannerConfig
+
+    actors = None
+    if kind == "smartbsp":
+        from .actors import DEFAULT_MODELS, load_actors
+
+        actors = load_actors(models or DEFAULT_MODELS, spec, providers)
+    return Planner(actors, PlannerConfig(spec=spec))
+
+
+def build_tracker(kind, speed, vehicle):
+    from .tracker import PIDHeadingTracker, PIDTrackerConfig, PurePursuitConfig, PurePursuitTracker
+
+    if kind == "pid":
+        return PIDHeadingTracker(PIDTrackerConfig(speed_mps=speed, max_steer_rad=vehicle.max_steer_rad))
+    return PurePursuitTracker(PurePursuitConfig(speed_mps=speed, wheelbase_m=vehicle.wheelbase_m,
+                                                max_steer_rad=vehicle.max_steer_rad))
+
+
+def run(args) -> int:
+    from smartbsp.cli import InputError
+    from smartbsp.grid import GridSpec
+    from smartbsp.vehicle import JETRACER
+
+    from .bridge import make_bridge, sigterm_raises
+    from .drive import DriveConfig, describe, drive
+    from .lidar import RPLidarParams, make_scan_source
+    from .navigator import NavigatorConfig
+
+    if not 0 < args.speed <= JETRACER.max_speed_mps:
+        raise InputError(f"--speed must be in (0, {JETRACER.max_speed_mps}] m/s, got {args.speed}")
+    mount = args.lidar_mount or (JETRACER.lidar_mount_x_m, JETRACER.lidar_mount_y_m,
+                                 math.degrees(JETRACER.lidar_mount_yaw_rad))
+    try:
+        spec = GridSpec(fov_deg=args.fov_deg, range_m=args.range_m)
+        nav = NavigatorConfig(replan_fraction=args.replan_fraction, goal_tolerance_m=args.goal_tolerance,
+                              planning_origin_m=(mount[0], mount[1]))
+        config = DriveConfig(time_limit_s=args.time_limit, lidar_offset_m=(mount[0], mount[1]))
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    planner = build_planner(args.planner, args.models, spec, [p for p in args.providers.split(",") if p])
+    tracker = build_tracker(args.tracker, args.speed, JETRACER)
+    scan_source = make_scan_source(args.lidar, RPLidarParams(mount_yaw_rad=math.radians(mount[2])))
+    with sigterm_raises(), make_bridge(args.bridge, JETRACER) as bridge, scan_source as scans:
+        result = drive(bridge, scans, planner, tracker, args.goal, config, nav)
+    log.info("%s", describe(result))
+    return 0 if result.outcome == "reached" else 1

@@ -1,0 +1,128 @@
+"""The drive loop on the car: LiDAR scans and odometry in, motor commands out, through the Navigator.
+
+Every control tick (50 Hz) it takes the bridge's odometry and the newest whole scan, lets the
+Navigator (Algorithm 1, replanning every 10% of the path) decide, and sends the command. It
+fails safe: while the motor link is down or silent it keeps the car stopped (the bridge retries
+the link), a silent LiDAR stops the car after the navigator's scan timeout, and any exception
+or exit sends zero speed and centred steering before it propagates.
+"""
+import logging
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from .bridge import BridgeDisconnectedError, BridgeTimeoutError
+from .lidar import LidarError
+from .navigator import Navigator, NavigatorConfig
+from .tracker import path_to_world
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class DriveConfig:
+    control_hz: float = 50.0
+    time_limit_s: float = 300.0
+    ready_timeout_s: float = 5.0  # for the motor board's first status frame
+    lidar_offset_m: Sequence[float] = (0.06, 0.0)  # the LiDAR's (x, y) in the body frame (rear axle)
+
+    def __post_init__(self):
+        if not self.control_hz > 0 or not self.time_limit_s > 0:
+            raise ValueError("control_hz and time_limit_s must be > 0")
+
+
+@dataclass(frozen=True)
+class DriveResult:
+    outcome: str  # "reached" or "time_limit"
+    time_s: float
+    distance_m: float
+    replans: int
+    fallbacks: int
+    safety_stops: int
+    blocked: int
+    link_outage_ticks: int
+    final_pose: Sequence[float]
+
+
+def goal_in_odometry_frame(start_pose: Sequence[float], goal_rel: Sequence[float]) -> np.ndarray:
+    """A goal given relative to the car's pose at start -> the odometry frame."""
+    return path_to_world(np.asarray(goal_rel[:2], dtype=np.float64)[None], start_pose)[0]
+
+
+def drive(bridge, scans, planner, tracker, goal_rel: Sequence[float], config: DriveConfig = DriveConfig(),
+          nav_config: Optional[NavigatorConfig] = None, clock: Callable[[], float] = time.monotonic,
+          sleep: Callable[[float], None] = time.sleep) -> DriveResult:
+    """Drive to `goal_rel` (x, y metres, relative to the car at start) until reached or time runs out.
+
+    `bridge` is an open MotorBridge, `scans` an open ScanSource (LaserScans in the body frame's
+    orientation, centred on the LiDAR). Raises whatever failed, after commanding a stop.
+    """
+    dt = 1.0 / config.control_hz
+    nav_config = nav_config or NavigatorConfig(planning_origin_m=tuple(config.lidar_offset_m))
+    offset = np.asarray(config.lidar_offset_m, dtype=np.float64)
+    try:
+        bridge.wait_ready(config.ready_timeout_s)
+        odo = bridge.odometry
+        start = (odo.x, odo.y, odo.yaw)
+        goal = goal_in_odometry_frame(start, goal_rel)
+        nav = Navigator(planner, tracker, goal, nav_config)
+        log.info("driving to %.2f, %.2f m (odometry frame %.2f, %.2f)", goal_rel[0], goal_rel[1], *goal)
+        t0 = clock()
+        next_tick = t0
+        last_scan_time = None
+        last_xy, distance, outages, blocked = np.array(start[:2]), 0.0, 0, 0
+        outcome = "time_limit"
+        pose = start
+        while clock() - t0 < config.time_limit_s:
+            next_tick += dt
+            try:
+                bridge.check()
+            except (BridgeDisconnectedError, BridgeTimeoutError) as exc:
+                if outages % int(config.control_hz) == 0:
+                    log.warning("%s; the car is held stopped while the bridge retries", exc)
+                outages += 1
+                bridge.stop()
+                sleep(max(0.0, next_tick - clock()))
+                continue
+            if scans.error is not None:
+                raise LidarError(f"{scans.name}: reader failed: {scans.error!r}") from scans.error
+            odo = bridge.odometry
+            pose = (odo.x, odo.y, odo.yaw)
+            distance += float(np.hypot(*(np.array(pose[:2]) - last_xy)))
+            last_xy = np.array(pose[:2])
+            scan = scans.latest_scan
+            points = None
+            if scan is not None and scan.timestamp != last_scan_time:
+                last_scan_time = scan.timestamp
+                points = scan.points() + offset
+            cmd = nav.update(pose, dt, points)
+            if cmd.stop_reason == "goal":
+                outcome = "reached"
+                break
+            if cmd.stop_reason is not None:
+                blocked += int(cmd.stop_reason == "blocked" and cmd.replanned)
+                bridge.stop()
+            else:
+                bridge.send_command(cmd.speed, cmd.steer)
+            sleep(max(0.0, next_tick - clock()))
+        stats = planner.stats
+        return DriveResult(outcome, clock() - t0, distance, nav.replans, stats.fallbacks, stats.safety_stops,
+                           blocked, outages, tuple(float(v) for v in pose))
+    finally:
+        bridge.stop()
+
+
+def lidar_offset_for(vehicle) -> tuple:
+    """(x, y) of a vehicle's LiDAR mount in its body frame."""
+    return (float(vehicle.lidar_mount_x_m), float(vehicle.lidar_mount_y_m))
+
+
+def describe(result: DriveResult) -> str:
+    return (f"{result.outcome} after {result.time_s:.1f} s, {result.distance_m:.2f} m driven, "
+            f"{result.replans} replans, {result.fallbacks} fallbacks, {result.safety_stops} safety stops, "
+            f"{result.blocked} blocked, {result.link_outage_ticks} ticks with the motor link down; "
+            f"final pose {result.final_pose[0]:.2f}, {result.final_pose[1]:.2f}, "
+            f"{math.degrees(result.final_pose[2]):.0f} deg")

@@ -1,0 +1,129 @@
+"""The drive loop end to end on the car's own wire protocols: the real serial bridge and RPLIDAR
+driver against the emulated motor board (a kinematic car) and an emulated, backwards-mounted
+RPLIDAR that sees one round obstacle computed analytically from the board's pose."""
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from deploy.bridge import BridgeParams, SerialBridge
+from deploy.cmd_drive import build_tracker
+from deploy.drive import DriveConfig, drive
+from deploy.emulators import EmulatedJetRacerBoard, EmulatedRPLidar, LidarState, PtyLink
+from deploy.emulators.jetracer_board import KinematicBoardModel
+from deploy.lidar import RPLidar, RPLidarParams
+from deploy.navigator import NavigatorConfig
+from deploy.planner import Planner
+from smartbsp.vehicle import JETRACER
+
+OBSTACLE = (1.1, 0.05, 0.12)  # a post just left of the straight line to the goal: x, y, radius
+GOAL = (1.8, 0.0)
+OFFSET = (JETRACER.lidar_mount_x_m, JETRACER.lidar_mount_y_m)
+ANGLES = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+
+
+def ray_circle(origin, angles, circle):
+    """Distance along each ray to the circle (inf where it misses): the analytic LiDAR."""
+    cx, cy, r = circle
+    d = np.stack([np.cos(angles), np.sin(angles)], 1)
+    oc = np.array([origin[0] - cx, origin[1] - cy])
+    b = d @ oc
+    disc = b * b - (oc @ oc - r * r)
+    t = -b - np.sqrt(np.maximum(disc, 0.0))
+    return np.where((disc >= 0) & (t > 0), t, np.inf)
+
+
+class World:
+    """The board model's pose, shared with the emulated LiDAR; `frozen` stalls the LiDAR."""
+
+    def __init__(self):
+        self.model = KinematicBoardModel()
+        self.frozen = False
+        self.stamp = 0.0
+        self.min_clearance = math.inf
+        self.lock = threading.Lock()
+
+    def board(self, command, now):
+        with self.lock:
+            status = self.model(command, now)
+            d = math.hypot(self.model.x - OBSTACLE[0], self.model.y - OBSTACLE[1]) - OBSTACLE[2]
+            self.min_clearance = min(self.min_clearance, d)
+            return status
+
+    def lidar(self, now):
+        with self.lock:
+            x, y, yaw = self.model.x, self.model.y, self.model.yaw
+            if not self.frozen:
+                self.stamp = now
+        origin = (x + math.cos(yaw) * OFFSET[0], y + math.sin(yaw) * OFFSET[0])
+        return LidarState(ANGLES, ray_circle(origin, ANGLES + yaw, OBSTACLE), self.stamp)
+
+
+@pytest.fixture
+def rig(tmp_path):
+    world = World()
+    board = EmulatedJetRacerBoard(PtyLink(str(tmp_path / "ttyACM0")), world.board, watchdog_s=1.0)
+    lidar = EmulatedRPLidar(PtyLink(str(tmp_path / "ttyUSB0")), world.lidar, mount_yaw_rad=math.pi,
+                            watchdog_s=0.3)
+    with board, lidar:
+        bridge = SerialBridge(board.url, params=BridgeParams(status_timeout_s=0.3))
+        scans = RPLidar(lidar.url, RPLidarParams(mount_yaw_rad=math.pi))
+        with bridge, scans:
+            yield world, board, bridge, scans
+
+
+def test_drives_around_the_obstacle_to_the_goal_and_stops(rig):
+    world, board, bridge, scans = rig
+    planner = Planner(None)
+    result = drive(bridge, scans, planner, build_tracker("pure_pursuit", 0.3, JETRACER), GOAL,
+                   DriveConfig(time_limit_s=15.0, lidar_offset_m=OFFSET),
+                   NavigatorConfig(goal_tolerance_m=0.15, planning_origin_m=OFFSET))
+    assert result.outcome == "reached"
+    assert math.hypot(world.model.x - GOAL[0], world.model.y - GOAL[1]) <= 0.2
+    assert world.min_clearance > JETRACER.width_m / 2  # the straight line would have hit it
+    assert planner.stats.by_source["exact"] > 0 and result.replans >= 10
+    assert_stopped(board)
+
+
+def assert_stopped(board):
+    """The board's last velocity frame is a stop: zero speed and centred steering (vx, yaw rate 0)."""
+    deadline = time.monotonic() + 0.5  # the bridge's I/O thread sends within a 20 ms period
+    while not (board.velocity_log and board.velocity_log[-1].vx == 0.0) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    last = board.velocity_log[-1]
+    assert (last.vx, last.vy, last.yaw_rate) == (0.0, 0.0, 0.0)
+
+
+def test_silent_lidar_stops_the_car(rig):
+    world, board, bridge, scans = rig
+    timer = threading.Timer(1.0, lambda: setattr(world, "frozen", True))
+    timer.start()
+    result = drive(bridge, scans, Planner(None), build_tracker("pid", 0.3, JETRACER), (5.0, 0.0),
+                   DriveConfig(time_limit_s=3.0, lidar_offset_m=OFFSET),
+                   NavigatorConfig(planning_origin_m=OFFSET))
+    timer.join()
+    assert result.outcome == "time_limit"
+    stopped_at = world.model.x
+    # 1 s at 0.3 m/s, then at most the emulator's 0.3 s stall watchdog plus the navigator's 0.5 s
+    # scan timeout (and 0.1 m for start-up and braking) before the stop
+    assert 0.1 < stopped_at < 0.3 * (1.0 + 0.3 + 0.5) + 0.1
+    tail = [c for c in board.velocity_log if c.stamp > board.velocity_log[-1].stamp - 1.0]
+    assert tail and all(c.vx == 0.0 and c.yaw_rate == 0.0 for c in tail)
+
+
+def test_an_exception_in_the_loop_stops_the_car_first(rig):
+    world, board, bridge, scans = rig
+
+    class Failing(Planner):
+        def plan(self, points, goal):
+            if self.stats.cycles >= 2:
+                raise RuntimeError("planner crashed")
+            return super().plan(points, goal)
+
+    with pytest.raises(RuntimeError, match="planner crashed"):
+        drive(bridge, scans, Failing(None), build_tracker("pid", 0.3, JETRACER), (5.0, 0.0),
+              DriveConfig(time_limit_s=10.0, lidar_offset_m=OFFSET), NavigatorConfig(planning_origin_m=OFFSET))
+    assert world.model.x > 0.0  # it was driving
+    assert_stopped(board)
