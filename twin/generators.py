@@ -20,7 +20,12 @@ log = logging.getLogger(__name__)
 
 WORLDS_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "worlds")
 SOLVABLE_CLEARANCE_M = 0.3
-MIN_GAP_M = 0.6  # scenario 1: surface-to-surface gap between obstacles
+# Scenario 1: surface-to-surface gap between obstacles. The planner's grid cells are 0.5 m x 20 deg
+# (0.5 x 0.9 m at 2.5 m): at the first draft's 18-26 obstacles 0.6 m apart, every one of the 625
+# paths crossed an occupied cell from the start pose of all three shipped worlds (the exact planner
+# reported "blocked" and the car never moved), so scenario 1 is now 10-14 obstacles >= 1.0 m apart
+# (docs/twin.md, "Scenario 1 density").
+MIN_GAP_M = 1.0
 MAX_TRIES = 200
 
 
@@ -37,7 +42,7 @@ def _solvable(make: Callable[[np.random.Generator], World], rng: np.random.Gener
     raise RuntimeError(f"{what}: no solvable world in {MAX_TRIES} draws")
 
 
-def scenario1(rng: np.random.Generator, n_min: int = 18, n_max: int = 26) -> World:
+def scenario1(rng: np.random.Generator, n_min: int = 10, n_max: int = 14, min_gap: float = MIN_GAP_M) -> World:
     """Paper scenario 1: many small obstacles (circles r 0.1-0.25 m and small boxes) scattered
     between start (0, 0) and goal (10, 0) in a 7 x 3 m band; none within 1 m of start or goal,
     every pair at least MIN_GAP_M apart."""
@@ -61,7 +66,7 @@ def scenario1(rng: np.random.Generator, n_min: int = 18, n_max: int = 26) -> Wor
                 bound = math.hypot(sx, sy) / 2.0
             if min(np.linalg.norm(centre - start), np.linalg.norm(centre - goal)) < 1.0 + bound:
                 continue
-            if any(np.linalg.norm(centre - c) < b + bound + MIN_GAP_M for c, b in placed):
+            if any(np.linalg.norm(centre - c) < b + bound + min_gap for c, b in placed):
                 continue
             placed.append((centre, bound))
             obstacles.append(ob)

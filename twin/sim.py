@@ -100,6 +100,8 @@ class Twin:
         self.lidar = BulletLidar(c, lidar_params, self.rng)
         self.geometry = WorldGeometry(self.world)
         self.step_count = 0
+        self.watch_contacts = False  # check for obstacle contacts after every physics step
+        self._contact_seen = False
 
     def close(self) -> None:
         if self._owns_client and self.client is not None:
@@ -121,6 +123,8 @@ class Twin:
         self.vehicle.apply(self.timing.dt)
         self.client.stepSimulation()
         self.step_count += 1
+        if self.watch_contacts and not self._contact_seen and self.collided():
+            self._contact_seen = True
 
     def step_control(self) -> bool:
         """Step physics up to the next control tick; True when that tick is also a LiDAR tick."""
@@ -160,8 +164,11 @@ class Twin:
         return s.range_m if s is not None and s.range_m is not None else PAPER_RANGE_M
 
     def planner_view(self, scan: Scan) -> np.ndarray:
-        """The scan's body-frame points within the planner's field of view and range."""
-        return filter_to_fov(scan.points_body, self.planner_fov_rad, self.planner_range_m)
+        """The scan's body-frame points within the planner's field of view and range, both measured
+        from the LiDAR (the planning frame's origin, deploy.navigator), as the paper's car did."""
+        p = self.lidar.params
+        return filter_to_fov(scan.points_body, self.planner_fov_rad, self.planner_range_m,
+                             origin=(p.mount_x_m, p.mount_y_m))
 
     # -- outcome ---------------------------------------------------------------------------------
     def contacts(self) -> List[int]:
@@ -171,6 +178,14 @@ class Twin:
 
     def collided(self) -> bool:
         return bool(self.contacts())
+
+    def collided_since_check(self) -> bool:
+        """With `watch_contacts`: whether any physics step since the last call touched an obstacle
+        (so a graze between two control ticks is not missed); otherwise `collided()` now."""
+        if not self.watch_contacts:
+            return self.collided()
+        seen, self._contact_seen = self._contact_seen, False
+        return seen or self.collided()
 
     def clearance(self, pose: Optional[Sequence[float]] = None) -> float:
         """Distance from the vehicle's body rectangle to the nearest obstacle (inf in an empty world)."""

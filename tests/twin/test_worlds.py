@@ -176,7 +176,7 @@ def test_generators_are_deterministic_solvable_and_shipped(name):
 
 def test_generated_worlds_have_the_papers_settings():
     s1 = generate("scenario1", 0)
-    assert len(s1.obstacles) >= 15 and all(1.0 < o.center[0] < 9.0 for o in s1.obstacles)
+    assert len(s1.obstacles) >= 8 and all(1.0 < o.center[0] < 9.0 for o in s1.obstacles)
     s2 = generate("scenario2", 0)
     wall = s2.obstacles[0]
     assert wall.size[1] >= 3.0 and abs(wall.center[1]) < wall.size[1] / 2  # blocks the straight line

@@ -1,0 +1,308 @@
+"""The closed loop: the deploy runtime (Algorithm 1 via `deploy.navigator.Navigator`) driving the twin.
+
+One run, on the twin's one time base (twin.timing.Timing, default physics 250 Hz, control 50 Hz,
+LiDAR 10 Hz)::
+
+    scan at t = 0
+    every control tick:   pose -> Navigator.update(pose, dt, planner view of the new scan or None)
+                          -> (speed, steer) -> Twin.command; physics up to the next tick
+    every LiDAR tick:     Twin.scan() filtered to the planner's fov and range (Twin.planner_view)
+
+The Navigator replans (Algorithm 1, `deploy.planner.Planner`) whenever 10% of the current path has
+been driven, and stops the car when the planner reports no free path ("blocked"), a point lies in
+the stop zone ("safety_stop"), or the goal is reached. The twin adds nothing to the planning: it
+only decides the outcome:
+
+- "collision": any PyBullet contact point between the car and an obstacle (checked every physics
+  step), ends the run at once;
+- "reached": within the world's goal tolerance;
+- "timeout": the world's time_limit (or `ClosedLoopConfig.max_sim_time_s`, if smaller) ran out;
+- "stuck": the distance to the goal has not improved by `stuck_progress_m` for `stuck_time_s`
+  (also how a run that the planner keeps stopped because it sees no way through ends).
+
+`run_closed_loop` returns a frozen RunResult: the DESIGN.md result keys (`to_json()`), plus the
+driven trajectory, the LiDAR points the planner saw (world frame) and every planned path (world
+frame) for the picture (twin/plot.py). docs/twin.md describes every field.
+"""
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any, Dict, Optional, Tuple
+
+import numpy as np
+
+from deploy.navigator import Navigator, NavigatorConfig
+from deploy.planner import SOURCES, Planner, PlannerConfig
+from deploy.tracker import (
+    DiffDrivePIDTracker,
+    DiffDriveTrackerConfig,
+    PIDHeadingTracker,
+    PIDTrackerConfig,
+    PurePursuitConfig,
+    PurePursuitTracker,
+)
+from smartbsp.cli import InputError
+from smartbsp.grid import GridSpec
+from smartbsp.lidar import LidarParams, body_to_world
+from twin.metrics import footprint_clearances, latency_percentiles_ms, mean_abs_curvature, path_length
+from twin.sim import Twin, TwinConfig
+from twin.timing import Timing
+from twin.vehicle import VEHICLE_PARAMS
+from twin.world import World
+
+log = logging.getLogger(__name__)
+
+PLANNERS = ("smartbsp", "exact")
+TRACKERS = ("pid", "pure_pursuit")
+OUTCOMES = ("reached", "collision", "timeout", "stuck")
+RESULT_KEYS = ("reached", "collided", "outcome", "sim_time_s", "path_length_m", "min_clearance_m",
+               "mean_abs_curvature", "replans", "fallbacks", "plan_latency_ms", "real_time_factor")
+POINT_CELL_M = 0.01  # observed LiDAR points are de-duplicated on a grid this fine
+
+
+@dataclass(frozen=True)
+class ClosedLoopConfig:
+    """Everything about a closed-loop run besides the world, the planner and the vehicle."""
+
+    timing: Timing = field(default_factory=Timing)
+    lidar: Optional[LidarParams] = None  # None: an RPLIDAR A1 (360 beams, 10 Hz) at the vehicle's mount
+    replan_fraction: float = 0.1  # Algorithm 1: replan once this fraction of the path has been driven
+    stuck_time_s: float = 10.0
+    stuck_progress_m: float = 0.05
+    max_sim_time_s: Optional[float] = None  # cap below the world's time_limit (ends as "timeout")
+    inflation_m: float = 0.0  # the planner's path collision inflation (PlannerConfig.inflation)
+    speed_mps: Optional[float] = None  # tracker speed; None: the tracker's default (0.3 m/s)
+    realtime_gui: bool = True  # with gui, pace the loop at real time so it can be watched
+
+    def __post_init__(self):
+        if self.stuck_time_s <= 0 or self.stuck_progress_m <= 0:
+            raise ValueError("stuck_time_s and stuck_progress_m must be > 0")
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """One closed-loop run. `to_json()` gives result.json; arrays are for the picture."""
+
+    world: str
+    world_file: Optional[str]
+    planner: str
+    models: Optional[str]
+    vehicle: str
+    tracker: str
+    seed: int
+    outcome: str  # one of OUTCOMES
+    collided: bool
+    sim_time_s: float
+    wall_time_s: float
+    path_length_m: float
+    min_clearance_m: float
+    mean_abs_curvature: float
+    replans: int
+    fallbacks: int
+    plan_latency_ms: Dict[str, float]
+    safety_stops: int
+    blocked: int
+    sources: Dict[str, int]
+    final_distance_m: float
+    trajectory: np.ndarray  # [T, 4] time, x, y, yaw of the body frame at every control tick
+    observed_points: np.ndarray  # [P, 2] world frame, the planner's view of every scan (de-duplicated)
+    planned_paths: Tuple[np.ndarray, ...]  # each [S, 2] world frame, one per replan with a free path
+    world_data: World
+
+    @property
+    def reached(self) -> bool:
+        return self.outcome == "reached"
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else float("inf")
+
+    def to_json(self) -> Dict[str, Any]:
+        """result.json: the DESIGN.md keys first, then the extras (docs/twin.md)."""
+        return {
+            "reached": self.reached, "collided": self.collided, "outcome": self.outcome,
+            "sim_time_s": _round(self.sim_time_s), "path_length_m": _round(self.path_length_m),
+            "min_clearance_m": _finite_or_none(self.min_clearance_m),
+            "mean_abs_curvature": _round(self.mean_abs_curvature),
+            "replans": self.replans, "fallbacks": self.fallbacks,
+            "plan_latency_ms": {k: _round(v) for k, v in self.plan_latency_ms.items()},
+            "real_time_factor": _round(self.real_time_factor, 2),
+            "world": self.world, "world_file": self.world_file, "planner": self.planner, "models": self.models,
+            "vehicle": self.vehicle, "tracker": self.tracker, "seed": self.seed,
+            "goal": list(self.world_data.goal), "goal_tolerance": self.world_data.goal_tolerance,
+            "final_distance_m": _round(self.final_distance_m),
+            "safety_stops": self.safety_stops, "blocked": self.blocked, "sources": dict(self.sources),
+            "wall_time_s": _round(self.wall_time_s, 3),
+        }
+
+
+def _round(x: float, nd: int = 6) -> float:
+    return float(round(float(x), nd))
+
+
+def _finite_or_none(x: float) -> Optional[float]:
+    return _round(x) if math.isfinite(x) else None  # inf (empty world) is not JSON
+
+
+# ---------------------------------------------------------------------------------------------
+# Pieces
+
+
+def planner_spec(world: World) -> GridSpec:
+    """The planner's grid from the world's sensor override, else the paper's 100 deg / 3 m."""
+    s = world.sensor
+    fov = s.fov_deg if s is not None and s.fov_deg is not None else 100.0
+    rng = s.range_m if s is not None and s.range_m is not None else 3.0
+    return GridSpec(fov_deg=fov, range_m=rng)
+
+
+_ACTORS_CACHE: Dict[Tuple[str, GridSpec], Any] = {}
+
+
+def load_actors_cached(models: Optional[str], spec: GridSpec):
+    """deploy.actors.load_actors(models or DEFAULT_MODELS, spec), loaded once per process."""
+    from deploy.actors import DEFAULT_MODELS, load_actors
+
+    folder = os.path.abspath(os.fspath(models if models is not None else DEFAULT_MODELS))
+    key = (folder, spec)
+    if key not in _ACTORS_CACHE:
+        _ACTORS_CACHE[key] = load_actors(folder, spec)
+    return _ACTORS_CACHE[key]
+
+
+def make_tracker(vehicle: str, tracker: str, speed_mps: Optional[float] = None):
+    if tracker not in TRACKERS:
+        raise InputError("--tracker: expected {}, got {!r}".format(" | ".join(TRACKERS), tracker))
+    if vehicle == "diffdrive":
+        if tracker != "pid":
+            raise InputError("--tracker pure_pursuit is for the Ackermann car; the diffdrive robot uses pid")
+        cfg = DiffDriveTrackerConfig()
+        return DiffDrivePIDTracker(cfg if speed_mps is None else DiffDriveTrackerConfig(speed_mps=speed_mps))
+    if tracker == "pure_pursuit":
+        params = VEHICLE_PARAMS[vehicle]
+        return PurePursuitTracker(PurePursuitConfig(
+            speed_mps=PurePursuitConfig().speed_mps if speed_mps is None else speed_mps,
+            wheelbase_m=params.wheelbase_m, max_steer_rad=params.max_steer_rad))
+    params = VEHICLE_PARAMS[vehicle]
+    return PIDHeadingTracker(PIDTrackerConfig(
+        speed_mps=PIDTrackerConfig().speed_mps if speed_mps is None else speed_mps, max_steer_rad=params.max_steer_rad))
+
+
+# ---------------------------------------------------------------------------------------------
+# The loop
+
+
+def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Optional[str] = None,
+                    vehicle: Optional[str] = None, tracker: str = "pid", seed: int = 0, gui: bool = False,
+                    config: ClosedLoopConfig = ClosedLoopConfig(), world_file: Optional[str] = None,
+                    actors=None) -> RunResult:
+    """Drive `world` with the deploy runtime and return the RunResult.
+
+    planner_kind "smartbsp" runs the ONNX actors of `models` (default deploy/models, or pass loaded
+    `actors`), "exact" the 625-path exact planner. `vehicle` None: the world's, else the JetRacer.
+    `seed` seeds the LiDAR's noise generator (np.random.default_rng(seed)).
+    """
+    if planner_kind not in PLANNERS:
+        raise InputError("--planner: expected {}, got {!r}".format(" | ".join(PLANNERS), planner_kind))
+    vehicle = vehicle if vehicle is not None else (world.vehicle or "jetracer")
+    if vehicle not in VEHICLE_PARAMS:
+        raise InputError("--vehicle: expected {}, got {!r}".format(" | ".join(VEHICLE_PARAMS), vehicle))
+    spec = planner_spec(world)
+    if planner_kind == "smartbsp" and actors is None:
+        actors = load_actors_cached(models, spec)
+    params = VEHICLE_PARAMS[vehicle]
+    planner = Planner(actors if planner_kind == "smartbsp" else None,
+                      PlannerConfig(spec=spec, inflation=config.inflation_m,
+                                    stop_zone_half_width_m=params.width_m / 2.0 + 0.03))
+    trk = make_tracker(vehicle, tracker, config.speed_mps)
+    rng = np.random.default_rng(seed)
+    twin_cfg = TwinConfig(vehicle=vehicle, lidar=config.lidar, timing=config.timing, gui=gui)
+    with Twin(world, twin_cfg, rng=rng) as twin:
+        lidar = twin.lidar.params
+        nav = Navigator(planner, trk, world.goal, NavigatorConfig(
+            replan_fraction=config.replan_fraction, goal_tolerance_m=world.goal_tolerance,
+            planning_origin_m=(lidar.mount_x_m, lidar.mount_y_m)))
+        if gui:
+            _gui_camera(twin, world)
+        result = _loop(twin, nav, world, config, gui)
+    outcome, traj, points, paths, wall, min_clear, final_dist = result
+    return RunResult(
+        world=world.name, world_file=world_file, planner=planner_kind,
+        models=(os.fspath(models) if models is not None else ("deploy/models" if planner_kind == "smartbsp" else None)),
+        vehicle=vehicle, tracker=tracker, seed=seed, outcome=outcome, collided=outcome == "collision",
+        sim_time_s=float(traj[-1, 0]), wall_time_s=wall, path_length_m=path_length(traj[:, 1:3]),
+        min_clearance_m=min_clear, mean_abs_curvature=mean_abs_curvature(traj[:, 1:3]),
+        replans=nav.replans, fallbacks=planner.stats.fallbacks,
+        plan_latency_ms=latency_percentiles_ms(nav.plan_latencies_s),
+        safety_stops=planner.stats.safety_stops, blocked=planner.stats.by_source["blocked"],
+        sources={s: int(planner.stats.by_source[s]) for s in SOURCES}, final_distance_m=final_dist,
+        trajectory=traj, observed_points=points, planned_paths=paths, world_data=world)
+
+
+def _gui_camera(twin: Twin, world: World) -> None:
+    xmin, ymin, xmax, ymax = world.bounds(0.5)
+    span = max(xmax - xmin, ymax - ymin)
+    twin.client.resetDebugVisualizerCamera(cameraDistance=0.8 * span, cameraYaw=0.0, cameraPitch=-70.0,
+                                           cameraTargetPosition=[(xmin + xmax) / 2, (ymin + ymax) / 2, 0.0])
+
+
+def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gui: bool):
+    dt = twin.timing.control_dt
+    limit = world.time_limit if config.max_sim_time_s is None else min(world.time_limit, config.max_sim_time_s)
+    n_ticks = int(math.floor(limit / dt + 1e-9))
+    traj = np.empty((n_ticks + 1, 4))
+    points_seen = []
+    paths = []
+    best_dist = twin.distance_to_goal()
+    best_time = 0.0
+    outcome = "timeout"
+    twin.watch_contacts = True
+    scan = twin.scan()
+    view = twin.planner_view(scan)
+    wall0 = time.perf_counter()
+    tick = 0
+    while True:
+        pose = twin.pose()
+        traj[tick] = (twin.time_s, pose[0], pose[1], pose[2])
+        if twin.collided_since_check():
+            outcome = "collision"
+            break
+        dist = twin.distance_to_goal()
+        if dist <= world.goal_tolerance:
+            outcome = "reached"
+            break
+        if dist < best_dist - config.stuck_progress_m:
+            best_dist, best_time = dist, twin.time_s
+        elif twin.time_s - best_time >= config.stuck_time_s:
+            outcome = "stuck"
+            break
+        if tick >= n_ticks:
+            outcome = "timeout"
+            break
+        cmd = nav.update(pose, dt, view, scan.pose if view is not None else None)
+        if view is not None and len(view):
+            points_seen.append(body_to_world(view, scan.pose))
+        if cmd.replanned and cmd.plan is not None and cmd.plan.ok:
+            paths.append(nav.path_world.copy())
+        twin.command(cmd.speed, cmd.steer)
+        if twin.step_control():
+            scan = twin.scan()
+            view = twin.planner_view(scan)
+        else:
+            view = None
+        tick += 1
+        if gui and config.realtime_gui:
+            lag = twin.time_s - (time.perf_counter() - wall0)
+            if lag > 0:
+                time.sleep(lag)
+    wall = time.perf_counter() - wall0
+    traj = traj[:tick + 1].copy()
+    v = twin.vehicle.params
+    clear = footprint_clearances(twin.geometry, traj[:, 1:], v.length_m, v.width_m, v.body_center_x_m)
+    min_clear = float(clear.min()) if len(clear) else math.inf
+    pts = np.concatenate(points_seen) if points_seen else np.zeros((0, 2))
+    if len(pts):
+        pts = np.unique(np.round(pts / POINT_CELL_M).astype(np.int64), axis=0) * POINT_CELL_M
+    return outcome, traj, pts, tuple(paths), wall, min_clear, twin.distance_to_goal()

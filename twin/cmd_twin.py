@@ -1,0 +1,333 @@
+"""Run the deploy runtime in the PyBullet twin: one world (`run`) or a seeded sweep (`sweep`).
+
+  smartbsp twin run WORLD [--models DIR] [--planner smartbsp|exact] [--vehicle jetracer|diffdrive]
+                          [--tracker pid|pure_pursuit] [--seed S] [--gui] [--out DIR]
+  smartbsp twin sweep --generator scenario1 --worlds 100 --seed S --jobs N
+                      [--planner smartbsp --planner exact] --out DIR
+
+WORLD is a world file (.json/.yaml), a generator spec NAME:SEED (e.g. scenario1:7), or a ROS
+map_server YAML with --start X Y YAW --goal X Y. `run` writes OUT/result.json and OUT/path.png
+(OUT defaults to runs/<world name>) and exits 0 when the goal was reached, 1 when not, 2 on bad
+input. `sweep` writes OUT/<planner>/<world>/result.json and path.png per run as it finishes
+(re-running skips finished runs), then OUT/summary.json and OUT/summary.md. See docs/twin.md.
+"""
+import json
+import logging
+import multiprocessing
+import os
+import re
+import time
+from dataclasses import dataclass, replace
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+from smartbsp.cli import InputError
+from smartbsp.cmd_evaluate import write_json_atomic
+from twin.closed_loop import PLANNERS, TRACKERS, ClosedLoopConfig, RunResult, run_closed_loop
+from twin.world import World
+
+log = logging.getLogger("smartbsp.twin")
+
+_SPEC = re.compile(r"^([a-z_0-9]+):(-?\d+)$")
+
+
+def add_arguments(parser) -> None:
+    sub = parser.add_subparsers(dest="twin_command", metavar="{run,sweep}")
+    sub.required = True
+    run_p = sub.add_parser("run", help="drive one world; writes result.json and path.png")
+    run_p.add_argument("world", metavar="WORLD", help="world file, NAME:SEED generator spec, or map_server YAML")
+    _common(run_p)
+    run_p.add_argument("--seed", type=int, default=0, help="LiDAR noise seed (default 0)")
+    run_p.add_argument("--gui", action="store_true", help="open the PyBullet window (paced at real time)")
+    run_p.add_argument("--out", metavar="DIR", help="output folder (default runs/<world name>)")
+    run_p.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "YAW"), help="start pose, map worlds")
+    run_p.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="goal, map worlds")
+    run_p.add_argument("--goal-tolerance", type=float, default=0.5, help="map worlds: goal tolerance (m)")
+    run_p.add_argument("--time-limit", type=float, default=120.0, help="map worlds: time limit (s)")
+    sweep_p = sub.add_parser("sweep", help="many seeded worlds in parallel, summary table per planner")
+    sweep_p.add_argument("--generator", required=True, help="scenario1 | scenario2 | car_test1 | car_test2")
+    sweep_p.add_argument("--worlds", type=int, default=100, help="number of worlds (default 100)")
+    sweep_p.add_argument("--seed", type=int, default=1000, help="first world seed (world i: seed + i)")
+    sweep_p.add_argument("--jobs", type=int, default=1, help="parallel processes (default 1)")
+    sweep_p.add_argument("--out", metavar="DIR", default=os.path.join("runs", "sweep"), help="output folder")
+    _common(sweep_p, multi_planner=True)
+
+
+def _common(p, multi_planner: bool = False) -> None:
+    p.add_argument("--models", metavar="DIR", help="ONNX models folder (default deploy/models)")
+    if multi_planner:
+        p.add_argument("--planner", action="append", choices=PLANNERS,
+                       help="planner; repeat to compare several side by side (default smartbsp)")
+    else:
+        p.add_argument("--planner", choices=PLANNERS, default="smartbsp", help="default smartbsp")
+    p.add_argument("--vehicle", choices=("jetracer", "diffdrive"), help="default: the world's, else jetracer")
+    p.add_argument("--tracker", choices=TRACKERS, default="pid", help="path tracker (default pid)")
+    p.add_argument("--max-time", type=float, help="cap on simulated seconds (below the world's time limit)")
+    p.add_argument("--stuck-time", type=float, default=ClosedLoopConfig().stuck_time_s,
+                   help="seconds without 0.05 m of progress that end a run as stuck (default 10)")
+
+
+def run(args) -> int:
+    if args.twin_command == "run":
+        return _run_one(args)
+    return _sweep(args)
+
+
+# ---------------------------------------------------------------------------------------------
+# Worlds
+
+
+def resolve_world(spec: str, start: Optional[Sequence[float]] = None, goal: Optional[Sequence[float]] = None,
+                  goal_tolerance: float = 0.5, time_limit: float = 120.0) -> Tuple[World, Optional[str]]:
+    """(World, file or None) for a world file, a NAME:SEED generator spec, or a map_server YAML."""
+    from twin.world import WorldError, load_map_world, load_world
+
+    if not os.path.exists(spec):
+        m = _SPEC.match(spec)
+        if m is None:
+            raise WorldError(spec, "(file)", "no such file (nor a generator spec like scenario1:7)")
+        from twin.generators import GENERATORS, generate
+
+        if m.group(1) not in GENERATORS:
+            raise InputError("{}: unknown generator {!r} (expected {})".format(spec, m.group(1),
+                                                                              " | ".join(GENERATORS)))
+        return generate(m.group(1), int(m.group(2))), None
+    if spec.lower().endswith((".yaml", ".yml")) and _is_map_yaml(spec):
+        if start is None or goal is None:
+            raise InputError(f"{spec}: a map_server map needs --start X Y YAW and --goal X Y")
+        return load_map_world(spec, start, goal, goal_tolerance, time_limit), spec
+    if start is not None or goal is not None:
+        raise InputError("--start/--goal are for map_server maps; a world file has its own")
+    return load_world(spec), spec
+
+
+def _is_map_yaml(path: str) -> bool:
+    try:
+        import yaml
+
+        with open(path, encoding="utf-8") as fh:
+            data = yaml.safe_load(fh)
+    except Exception:  # noqa: BLE001 - load_world reports the problem properly
+        return False
+    return isinstance(data, dict) and "image" in data and "resolution" in data
+
+
+def _config(args) -> ClosedLoopConfig:
+    cfg = ClosedLoopConfig()
+    if args.stuck_time is not None:
+        if args.stuck_time <= 0:
+            raise InputError(f"--stuck-time must be > 0, got {args.stuck_time}")
+        cfg = replace(cfg, stuck_time_s=args.stuck_time)
+    if args.max_time is not None:
+        if args.max_time <= 0:
+            raise InputError(f"--max-time must be > 0, got {args.max_time}")
+        cfg = replace(cfg, max_sim_time_s=args.max_time)
+    return cfg
+
+
+# ---------------------------------------------------------------------------------------------
+# One run
+
+
+def write_run(result: RunResult, out_dir: str) -> Dict[str, Any]:
+    """result.json and path.png in `out_dir`, both written atomically; returns the JSON dict."""
+    from twin.plot import plot_run
+
+    os.makedirs(out_dir, exist_ok=True)
+    data = result.to_json()
+    plot_run(result, os.path.join(out_dir, "path.png"))
+    write_json_atomic(os.path.join(out_dir, "result.json"), data)  # last: its presence means "finished"
+    return data
+
+
+def summary_line(data: Dict[str, Any]) -> str:
+    return ("{world}: {outcome} in {sim_time_s:.1f} s ({planner}, {vehicle}, {tracker}), driven {path_length_m:.2f} m, "
+            "min clearance {mc}, {replans} replans, {fallbacks} fallbacks, plan {p50:.2f}/{p99:.2f} ms p50/p99, "
+            "RTF {real_time_factor:.1f}x").format(
+                mc="-" if data["min_clearance_m"] is None else "{:.3f} m".format(data["min_clearance_m"]),
+                p50=data["plan_latency_ms"]["p50"], p99=data["plan_latency_ms"]["p99"], **data)
+
+
+def _run_one(args) -> int:
+    world, source = resolve_world(args.world, args.start, args.goal, args.goal_tolerance, args.time_limit)
+    result = run_closed_loop(world, args.planner, args.models, args.vehicle, args.tracker, args.seed, args.gui,
+                             _config(args), world_file=source)
+    out = args.out or os.path.join("runs", world.name)
+    data = write_run(result, out)
+    log.info("%s -> %s", summary_line(data), out)
+    return 0 if result.reached else 1
+
+
+# ---------------------------------------------------------------------------------------------
+# Sweep
+
+
+@dataclass(frozen=True)
+class SweepTask:
+    generator: str
+    seed: int
+    planner: str
+    models: Optional[str]
+    vehicle: Optional[str]
+    tracker: str
+    config: ClosedLoopConfig
+    out_dir: str
+
+
+def _worker_init(level: int) -> None:
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+
+
+def sweep_task(task: SweepTask) -> Dict[str, Any]:
+    """Run one sweep world in this process (its own physics client) and write its folder."""
+    from twin.generators import generate
+
+    world = generate(task.generator, task.seed)
+    result = run_closed_loop(world, task.planner, task.models, task.vehicle, task.tracker, seed=task.seed,
+                             config=task.config)
+    return write_run(result, task.out_dir)
+
+
+def _read_result(path: str) -> Optional[Dict[str, Any]]:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except (OSError, ValueError):
+        return None
+
+
+def _sweep(args) -> int:
+    from tqdm import tqdm
+
+    from twin.generators import GENERATORS
+
+    if args.generator not in GENERATORS:
+        raise InputError("--generator: expected {}, got {!r}".format(" | ".join(GENERATORS), args.generator))
+    if args.worlds < 1 or args.jobs < 1:
+        raise InputError("--worlds and --jobs must be >= 1")
+    planners = list(dict.fromkeys(args.planner or ["smartbsp"]))
+    cfg = _config(args)
+    if "smartbsp" in planners:  # fail now, in one line, rather than in every worker
+        from twin.closed_loop import load_actors_cached, planner_spec
+        from twin.generators import generate
+
+        load_actors_cached(args.models, planner_spec(generate(args.generator, args.seed)))
+    names = [f"{args.generator}_seed{args.seed + i}" for i in range(args.worlds)]
+    results: Dict[str, Dict[str, Dict[str, Any]]] = {}
+    t0 = time.perf_counter()
+    ctx = multiprocessing.get_context("spawn")
+    for planner in planners:
+        results[planner] = {}
+        todo = []
+        for i, name in enumerate(names):
+            out_dir = os.path.join(args.out, planner, name)
+            done = _read_result(os.path.join(out_dir, "result.json"))
+            if done is not None:
+                results[planner][name] = done
+            else:
+                todo.append(SweepTask(args.generator, args.seed + i, planner, args.models, args.vehicle,
+                                      args.tracker, cfg, out_dir))
+        if len(todo) < len(names):
+            log.info("%s: %d of %d runs already finished in %s, skipped", planner, len(names) - len(todo),
+                     len(names), args.out)
+        bar = tqdm(total=len(names), initial=len(names) - len(todo), desc=planner, unit="world")
+        if args.jobs == 1 or len(todo) <= 1:
+            for task in todo:
+                data = sweep_task(task)
+                results[planner][data["world"]] = data
+                bar.update(1)
+        else:
+            with ctx.Pool(min(args.jobs, len(todo)), initializer=_worker_init,
+                          initargs=(logging.WARNING,)) as pool:
+                for data in pool.imap_unordered(sweep_task, todo):
+                    results[planner][data["world"]] = data
+                    bar.update(1)
+        bar.close()
+    summary = summarize(results, names)
+    summary.update({"generator": args.generator, "worlds": args.worlds, "seed": args.seed, "jobs": args.jobs,
+                    "models": args.models, "tracker": args.tracker, "vehicle": args.vehicle,
+                    "wall_time_s": round(time.perf_counter() - t0, 1)})
+    write_json_atomic(os.path.join(args.out, "summary.json"), summary)
+    md = summary_markdown(summary)
+    _write_text_atomic(os.path.join(args.out, "summary.md"), md)
+    for line in md.splitlines():
+        log.info("%s", line)
+    return 0
+
+
+def _mean(xs: List[float]) -> Optional[float]:
+    xs = [x for x in xs if x is not None]
+    return round(sum(xs) / len(xs), 4) if xs else None
+
+
+def summarize(results: Dict[str, Dict[str, Dict[str, Any]]], names: Sequence[str]) -> Dict[str, Any]:
+    """Per planner: counts of each outcome, success rate (reached with no collision), and means.
+    Path length and curvature are means over successful runs (a short failed run would flatter them);
+    latency figures are the means over runs of each run's p50 and p99; RTF the mean over all runs."""
+    out: Dict[str, Any] = {"planners": {}}
+    for planner, by_world in results.items():
+        runs = [by_world[n] for n in names if n in by_world]
+        ok = [r for r in runs if r["reached"] and not r["collided"]]
+        out["planners"][planner] = {
+            "runs": len(runs), "success": len(ok), "success_rate": round(len(ok) / len(runs), 4) if runs else None,
+            "collisions": sum(r["outcome"] == "collision" for r in runs),
+            "timeouts": sum(r["outcome"] == "timeout" for r in runs),
+            "stuck": sum(r["outcome"] == "stuck" for r in runs),
+            "mean_path_length_m": _mean([r["path_length_m"] for r in ok]),
+            "mean_abs_curvature": _mean([r["mean_abs_curvature"] for r in ok]),
+            "mean_min_clearance_m": _mean([r["min_clearance_m"] for r in ok]),
+            "mean_sim_time_s": _mean([r["sim_time_s"] for r in ok]),
+            "plan_latency_ms": {"p50": _mean([r["plan_latency_ms"]["p50"] for r in runs]),
+                                "p99": _mean([r["plan_latency_ms"]["p99"] for r in runs])},
+            "mean_fallbacks": _mean([r["fallbacks"] for r in runs]),
+            "mean_real_time_factor": _mean([r["real_time_factor"] for r in runs]),
+            "failures": {r["world"]: r["outcome"] for r in runs if not (r["reached"] and not r["collided"])},
+        }
+    return out
+
+
+def summary_markdown(summary: Dict[str, Any]) -> str:
+    planners = list(summary["planners"])
+    s = summary["planners"]
+
+    def row(label, fn):
+        return "| " + label + " | " + " | ".join(fn(s[p]) for p in planners) + " |"
+
+    def num(x, fmt="{:.3f}"):
+        return "-" if x is None else fmt.format(x)
+
+    lines = [f"Sweep: {summary.get('generator')} x {summary.get('worlds')} worlds from seed {summary.get('seed')}",
+             "", "| | " + " | ".join(planners) + " |", "| --- |" + " --- |" * len(planners),
+             row("success (reached, no collision)", lambda r: "{} / {} ({:.1%})".format(
+                 r["success"], r["runs"], r["success_rate"] or 0.0)),
+             row("collisions", lambda r: str(r["collisions"])),
+             row("timeouts", lambda r: str(r["timeouts"])),
+             row("stuck", lambda r: str(r["stuck"])),
+             row("mean path length (m, successes)", lambda r: num(r["mean_path_length_m"], "{:.2f}")),
+             row("mean abs curvature (1/m, successes)", lambda r: num(r["mean_abs_curvature"])),
+             row("mean min clearance (m, successes)", lambda r: num(r["mean_min_clearance_m"])),
+             row("mean time (s, successes)", lambda r: num(r["mean_sim_time_s"], "{:.1f}")),
+             row("plan latency p50 / p99 (ms)", lambda r: "{} / {}".format(
+                 num(r["plan_latency_ms"]["p50"], "{:.2f}"), num(r["plan_latency_ms"]["p99"], "{:.2f}"))),
+             row("mean fallbacks per run", lambda r: num(r["mean_fallbacks"], "{:.1f}")),
+             row("mean real-time factor", lambda r: num(r["mean_real_time_factor"], "{:.1f}x")),
+             ""]
+    for p in planners:
+        fails = s[p]["failures"]
+        if fails:
+            lines.append("{} failures: {}".format(p, ", ".join(f"{w} ({o})" for w, o in sorted(fails.items()))))
+    return "\n".join(lines) + "\n"
+
+
+def _write_text_atomic(path: str, text: str) -> None:
+    import tempfile
+
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".md")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
