@@ -1,6 +1,7 @@
 """Headless real-time factor of the twin on one core: JetRacer + 360-beam LiDAR at 10 Hz.
 
-Prints the figures (physics only, physics + LiDAR, per-part costs). Run pinned to one core:
+Prints the figures (physics only, physics + LiDAR, the whole closed loop with planning, and the
+per-part costs: physics, ray casting, navigator with planning, the rest). Run pinned to one core:
 
     taskset -c 0 /work/venv/bin/python bench/twin_rtf.py [--world twin/worlds/scenario1_seed0.json]
 """
@@ -57,6 +58,16 @@ def measure(world, sim_seconds: float, with_lidar: bool):
             "rtf": steps * twin.timing.dt / wall}
 
 
+def measure_closed_loop(world, planner: str):
+    """The whole closed loop (twin.closed_loop, the deploy Navigator) on `world`, until it ends."""
+    from twin.closed_loop import run_closed_loop
+
+    r = run_closed_loop(world, planner)
+    per_s = {k: 1e3 * v / r.sim_time_s for k, v in r.part_times_s.items()}
+    return {"outcome": r.outcome, "sim_s": r.sim_time_s, "rtf": r.real_time_factor, "ms_per_sim_s": per_s,
+            "plan_p50_ms": r.plan_latency_ms["p50"], "plan_p99_ms": r.plan_latency_ms["p99"]}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--world", default=shipped_world_path("scenario1", 0))
@@ -80,6 +91,17 @@ def main() -> None:
     per_sim_s_phys = 250 * full["physics_us_per_step"] / 1e3
     per_sim_s_lidar = 10 * full["lidar_ms_per_scan"]
     log.info("cost per simulated second: physics %.1f ms, LiDAR %.1f ms", per_sim_s_phys, per_sim_s_lidar)
+    from deploy.actors import DEFAULT_MODELS
+
+    planners = ["exact"] + (["smartbsp"] if (DEFAULT_MODELS / "manifest.json").exists() else [])
+    for planner in planners:
+        loop = max((measure_closed_loop(world, planner) for _ in range(args.repeats)), key=lambda m: m["rtf"])
+        c = loop["ms_per_sim_s"]
+        log.info("closed loop (%s):  RTF %6.1fx  (%s after %.1f s; per simulated second: physics %.1f ms, "
+                 "ray casting %.1f ms, navigator %.1f ms of which planning %.1f ms, other %.1f ms; "
+                 "plan p50 %.2f ms, p99 %.2f ms)", planner, loop["rtf"], loop["outcome"], loop["sim_s"],
+                 c["physics"], c["lidar"], c["navigator"], c["planning"], c["other"], loop["plan_p50_ms"],
+                 loop["plan_p99_ms"])
 
 
 if __name__ == "__main__":

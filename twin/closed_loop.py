@@ -110,6 +110,7 @@ class RunResult:
     observed_points: np.ndarray  # [P, 2] world frame, the planner's view of every scan (de-duplicated)
     planned_paths: Tuple[np.ndarray, ...]  # each [S, 2] world frame, one per replan with a free path
     world_data: World
+    part_times_s: Dict[str, float] = field(default_factory=dict)  # wall time per part of the loop (bench)
 
     @property
     def reached(self) -> bool:
@@ -227,7 +228,7 @@ def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Option
         if gui:
             _gui_camera(twin, world)
         result = _loop(twin, nav, world, config, gui)
-    outcome, traj, points, paths, wall, min_clear, final_dist = result
+    outcome, traj, points, paths, wall, min_clear, final_dist, parts = result
     return RunResult(
         world=world.name, world_file=world_file, planner=planner_kind,
         models=(os.fspath(models) if models is not None else ("deploy/models" if planner_kind == "smartbsp" else None)),
@@ -238,7 +239,8 @@ def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Option
         plan_latency_ms=latency_percentiles_ms(nav.plan_latencies_s),
         safety_stops=planner.stats.safety_stops, blocked=planner.stats.by_source["blocked"],
         sources={s: int(planner.stats.by_source[s]) for s in SOURCES}, final_distance_m=final_dist,
-        trajectory=traj, observed_points=points, planned_paths=paths, world_data=world)
+        trajectory=traj, observed_points=points, planned_paths=paths, world_data=world,
+        part_times_s=parts)
 
 
 def _gui_camera(twin: Twin, world: World) -> None:
@@ -261,7 +263,9 @@ def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gu
     twin.watch_contacts = True
     scan = twin.scan()
     view = twin.planner_view(scan)
-    wall0 = time.perf_counter()
+    parts = {"physics": 0.0, "lidar": 0.0, "navigator": 0.0}
+    clock = time.perf_counter
+    wall0 = clock()
     tick = 0
     while True:
         pose = twin.pose()
@@ -281,15 +285,22 @@ def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gu
         if tick >= n_ticks:
             outcome = "timeout"
             break
+        t0 = clock()
         cmd = nav.update(pose, dt, view, scan.pose if view is not None else None)
+        parts["navigator"] += clock() - t0
         if view is not None and len(view):
             points_seen.append(body_to_world(view, scan.pose))
         if cmd.replanned and cmd.plan is not None and cmd.plan.ok:
             paths.append(nav.path_world.copy())
         twin.command(cmd.speed, cmd.steer)
-        if twin.step_control():
+        t0 = clock()
+        due = twin.step_control()
+        t1 = clock()
+        parts["physics"] += t1 - t0
+        if due:
             scan = twin.scan()
             view = twin.planner_view(scan)
+            parts["lidar"] += clock() - t1
         else:
             view = None
         tick += 1
@@ -297,7 +308,9 @@ def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gu
             lag = twin.time_s - (time.perf_counter() - wall0)
             if lag > 0:
                 time.sleep(lag)
-    wall = time.perf_counter() - wall0
+    wall = clock() - wall0
+    parts["planning"] = float(sum(nav.plan_latencies_s))  # inside "navigator"
+    parts["other"] = wall - parts["physics"] - parts["lidar"] - parts["navigator"]
     traj = traj[:tick + 1].copy()
     v = twin.vehicle.params
     clear = footprint_clearances(twin.geometry, traj[:, 1:], v.length_m, v.width_m, v.body_center_x_m)
@@ -305,4 +318,4 @@ def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gu
     pts = np.concatenate(points_seen) if points_seen else np.zeros((0, 2))
     if len(pts):
         pts = np.unique(np.round(pts / POINT_CELL_M).astype(np.int64), axis=0) * POINT_CELL_M
-    return outcome, traj, pts, tuple(paths), wall, min_clear, twin.distance_to_goal()
+    return outcome, traj, pts, tuple(paths), wall, min_clear, twin.distance_to_goal(), parts

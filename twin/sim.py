@@ -52,8 +52,11 @@ def configure_client(client, config: TwinConfig) -> None:
     """Gravity, time step and solver settings of `config` on a (fresh or reset) client."""
     client.setGravity(0.0, 0.0, -config.gravity_mps2)
     client.setTimeStep(config.timing.dt)
+    # Cone friction off (Bullet's cheaper pyramid approximation): ~10% off the step time, turning
+    # radius unchanged within 0.2% (bench/twin_rtf.py).
     client.setPhysicsEngineParameter(numSolverIterations=config.solver_iterations,
-                                     solverResidualThreshold=config.solver_residual_threshold)
+                                     solverResidualThreshold=config.solver_residual_threshold,
+                                     enableConeFriction=0, deterministicOverlappingPairs=1)
 
 
 @dataclass(frozen=True)

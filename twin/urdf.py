@@ -37,17 +37,23 @@ def _box_inertia(m: float, sx: float, sy: float, sz: float) -> str:
     return f'<inertia ixx="{ixx}" ixy="0" ixz="0" iyy="{iyy}" iyz="0" izz="{izz}"/>'
 
 
-def _wheel_link(name: str, radius: float, width: float, mass: float) -> str:
-    # Cylinder axis rotated from z onto y: the wheel spins about the link's y axis.
+def _wheel_link(name: str, radius: float, width: float, mass: float, sphere: bool = False) -> str:
+    # Cylinder axis rotated from z onto y: the wheel spins about the link's y axis. With `sphere`
+    # the collision shape is a sphere of the wheel's radius: the same rolling contact under the
+    # axle, one contact point instead of a cylinder's manifold, ~30% cheaper physics steps
+    # (bench/twin_rtf.py); the turning radius stays within 0.2% of L / tan(delta).
     i_diam = mass * (3 * radius * radius + width * width) / 12.0
     return """  <link name="{n}">
     <inertial><origin xyz="0 0 0"/><mass value="{m}"/>
       <inertia ixx="{id}" ixy="0" ixz="0" iyy="{ia}" iyz="0" izz="{id}"/></inertial>
     <visual><origin rpy="1.5707963 0 0"/><geometry><cylinder radius="{r}" length="{w}"/></geometry>
       <material name="black"/></visual>
-    <collision><origin rpy="1.5707963 0 0"/><geometry><cylinder radius="{r}" length="{w}"/></geometry></collision>
+    {col}
   </link>
-""".format(n=name, m=_f(mass), id=_f(i_diam), ia=_f(mass * radius * radius / 2.0), r=_f(radius), w=_f(width))
+""".format(n=name, m=_f(mass), id=_f(i_diam), ia=_f(mass * radius * radius / 2.0), r=_f(radius), w=_f(width),
+           col=(f'<collision><geometry><sphere radius="{_f(radius)}"/></geometry></collision>' if sphere else
+                f'<collision><origin rpy="1.5707963 0 0"/><geometry><cylinder radius="{_f(radius)}" '
+                f'length="{_f(width)}"/></geometry></collision>'))
 
 
 def _chassis(body_mass: float, length: float, width: float, height: float, cx: float, cz: float,
@@ -92,7 +98,7 @@ def jetracer_urdf(params: VehicleParams = JETRACER) -> str:
              f' ({params.name}); do not edit by hand. -->\n<robot name="{params.name}">\n', _MATERIALS,
              _chassis(body_mass, params.length_m, params.width_m, params.body_height_m, params.body_center_x_m, cz)]
     for side, sign in (("left", 1.0), ("right", -1.0)):
-        parts.append(_wheel_link(f"rear_{side}_wheel", r, params.wheel_width_m, WHEEL_MASS_KG))
+        parts.append(_wheel_link(f"rear_{side}_wheel", r, params.wheel_width_m, WHEEL_MASS_KG, sphere=True))
         parts.append(f'  <joint name="rear_{side}_wheel_joint" type="continuous"><parent link="base_link"/>'
                      f'<child link="rear_{side}_wheel"/>\n    <origin xyz="0 {_f(sign * half_track)} 0"/>'
                      '<axis xyz="0 1 0"/></joint>\n')
@@ -104,7 +110,7 @@ def jetracer_urdf(params: VehicleParams = JETRACER) -> str:
     <origin xyz="{x} {y} 0"/><axis xyz="0 0 1"/>
     <limit lower="-{lim}" upper="{lim}" effort="10" velocity="20"/></joint>
 """.format(s=side, m=_f(KNUCKLE_MASS_KG), x=_f(L), y=_f(sign * half_track), lim=_f(STEER_JOINT_LIMIT_RAD)))
-        parts.append(_wheel_link(f"front_{side}_wheel", r, params.wheel_width_m, WHEEL_MASS_KG))
+        parts.append(_wheel_link(f"front_{side}_wheel", r, params.wheel_width_m, WHEEL_MASS_KG, sphere=True))
         parts.append(f'  <joint name="front_{side}_wheel_joint" type="continuous"><parent link="front_{side}_knuckle"/>'
                      f'<child link="front_{side}_wheel"/>\n    <origin xyz="0 0 0"/><axis xyz="0 1 0"/></joint>\n')
     parts.append(_lidar(params, r))

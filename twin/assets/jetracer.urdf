@@ -13,7 +13,7 @@
       <inertia ixx="1.26458333e-05" ixy="0" ixz="0" iyy="2.1125e-05" iyz="0" izz="1.26458333e-05"/></inertial>
     <visual><origin rpy="1.5707963 0 0"/><geometry><cylinder radius="0.0325" length="0.025"/></geometry>
       <material name="black"/></visual>
-    <collision><origin rpy="1.5707963 0 0"/><geometry><cylinder radius="0.0325" length="0.025"/></geometry></collision>
+    <collision><geometry><sphere radius="0.0325"/></geometry></collision>
   </link>
   <joint name="rear_left_wheel_joint" type="continuous"><parent link="base_link"/><child link="rear_left_wheel"/>
     <origin xyz="0 0.0725 0"/><axis xyz="0 1 0"/></joint>
@@ -29,7 +29,7 @@
       <inertia ixx="1.26458333e-05" ixy="0" ixz="0" iyy="2.1125e-05" iyz="0" izz="1.26458333e-05"/></inertial>
     <visual><origin rpy="1.5707963 0 0"/><geometry><cylinder radius="0.0325" length="0.025"/></geometry>
       <material name="black"/></visual>
-    <collision><origin rpy="1.5707963 0 0"/><geometry><cylinder radius="0.0325" length="0.025"/></geometry></collision>
+    <collision><geometry><sphere radius="0.0325"/></geometry></collision>
   </link>
   <joint name="front_left_wheel_joint" type="continuous"><parent link="front_left_knuckle"/><child link="front_left_wheel"/>
     <origin xyz="0 0 0"/><axis xyz="0 1 0"/></joint>
@@ -38,7 +38,7 @@
       <inertia ixx="1.26458333e-05" ixy="0" ixz="0" iyy="2.1125e-05" iyz="0" izz="1.26458333e-05"/></inertial>
     <visual><origin rpy="1.5707963 0 0"/><geometry><cylinder radius="0.0325" length="0.025"/></geometry>
       <material name="black"/></visual>
-    <collision><origin rpy="1.5707963 0 0"/><geometry><cylinder radius="0.0325" length="0.025"/></geometry></collision>
+    <collision><geometry><sphere radius="0.0325"/></geometry></collision>
   </link>
   <joint name="rear_right_wheel_joint" type="continuous"><parent link="base_link"/><child link="rear_right_wheel"/>
     <origin xyz="0 -0.0725 0"/><axis xyz="0 1 0"/></joint>
@@ -54,7 +54,7 @@
       <inertia ixx="1.26458333e-05" ixy="0" ixz="0" iyy="2.1125e-05" iyz="0" izz="1.26458333e-05"/></inertial>
     <visual><origin rpy="1.5707963 0 0"/><geometry><cylinder radius="0.0325" length="0.025"/></geometry>
       <material name="black"/></visual>
-    <collision><origin rpy="1.5707963 0 0"/><geometry><cylinder radius="0.0325" length="0.025"/></geometry></collision>
+    <collision><geometry><sphere radius="0.0325"/></geometry></collision>
   </link>
   <joint name="front_right_wheel_joint" type="continuous"><parent link="front_right_knuckle"/><child link="front_right_wheel"/>
     <origin xyz="0 0 0"/><axis xyz="0 1 0"/></joint>
