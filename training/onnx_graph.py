@@ -122,6 +122,11 @@ def merged_model(weights: Sequence[dict], name: str = "smartbsp_actors") -> onnx
     layer, one batched MatMul [K, C*25 -> 25] every actor's logits. Per actor this is the same
     function as its own file up to float32 summation order (about 1e-7); in onnxruntime it costs one
     actor file's time for all K (no padding copies, no NCHWc reorders), for one grid and for 2^16.
+    (A convolution form, Conv + border offset + block-diagonal Conv, was measured 20-40% slower for
+    one grid and 3x slower for 2^16.) Rows that see the same inputs tie exactly in exact arithmetic;
+    in float32 neither torch's convolution nor onnxruntime's (nor this form) gives every position
+    bit-identical arithmetic, so such ties come out as 1-ulp near-ties on either side, which is why
+    parity reports argmax differences within a margin of 1e-6 as ties (training/parity.py).
     """
     variants = {w["variant"] for w in weights}
     if len(variants) != 1:
