@@ -273,7 +273,7 @@ def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gu
         if twin.collided_since_check():
             outcome = "collision"
             break
-        dist = twin.distance_to_goal()
+        dist = math.hypot(world.goal[0] - pose[0], world.goal[1] - pose[1])
         if dist <= world.goal_tolerance:
             outcome = "reached"
             break

@@ -27,6 +27,14 @@ from twin.world import World, WorldGeometry
 
 log = logging.getLogger(__name__)
 
+# Collision filter groups (Bullet: a pair collides when each one's group is in the other's mask).
+# Only the wheels touch the ground and only the chassis touches obstacles: no chassis-ground or
+# wheel-obstacle pairs to test, and a contact with an obstacle is always the body's.
+# Ray tests run with Bullet's default filter group 1, so every body a ray must hit keeps 1 in its mask
+# (the ground is group 1 too, but static-static pairs are never tested).
+GROUP_GROUND, GROUP_OBSTACLE, GROUP_CHASSIS, GROUP_WHEEL = 1, 2, 4, 8
+RAY_GROUP = 1
+
 PAPER_FOV_DEG = 100.0  # DESIGN.md grid defaults, used when a world has no sensor override
 PAPER_RANGE_M = 3.0
 
@@ -102,9 +110,26 @@ class Twin:
         lidar_params = cfg.lidar if cfg.lidar is not None else lidar_for_vehicle(self.vehicle.params)
         self.lidar = BulletLidar(c, lidar_params, self.rng)
         self.geometry = WorldGeometry(self.world)
+        self._set_collision_filters()
         self.step_count = 0
         self.watch_contacts = False  # check for obstacle contacts after every physics step
         self._contact_seen = False
+
+    def _set_collision_filters(self) -> None:
+        c, body = self.client, self.vehicle.body_id
+        # The diffdrive robot's ball casters are part of its chassis and may touch the ground, and
+        # its wheels are its outermost parts, so they keep colliding with obstacles. The JetRacer's
+        # (sphere) wheels lie inside its body outline: only its chassis meets obstacles.
+        diffdrive = isinstance(self.vehicle.params, DiffDriveParams)
+        self._contact_link = None if diffdrive else -1
+        c.setCollisionFilterGroupMask(self.ground_id, -1, GROUP_GROUND,
+                                      GROUP_WHEEL | (GROUP_CHASSIS if diffdrive else 0))
+        for oid in self.obstacle_ids:
+            c.setCollisionFilterGroupMask(oid, -1, GROUP_OBSTACLE,
+                                          RAY_GROUP | GROUP_CHASSIS | (GROUP_WHEEL if diffdrive else 0))
+        c.setCollisionFilterGroupMask(body, -1, GROUP_CHASSIS, GROUP_OBSTACLE | (GROUP_GROUND if diffdrive else 0))
+        for j in range(c.getNumJoints(body)):
+            c.setCollisionFilterGroupMask(body, j, GROUP_WHEEL, GROUP_GROUND | (GROUP_OBSTACLE if diffdrive else 0))
 
     def close(self) -> None:
         if self._owns_client and self.client is not None:
@@ -176,7 +201,10 @@ class Twin:
     # -- outcome ---------------------------------------------------------------------------------
     def contacts(self) -> List[int]:
         """Ids of obstacle bodies in contact with the vehicle (PyBullet contact points, ground excluded)."""
-        pts = self.client.getContactPoints(bodyA=self.vehicle.body_id)
+        if self._contact_link is None:
+            pts = self.client.getContactPoints(bodyA=self.vehicle.body_id)
+        else:
+            pts = self.client.getContactPoints(bodyA=self.vehicle.body_id, linkIndexA=self._contact_link)
         return sorted({p[2] for p in pts if p[2] in self._obstacle_set})
 
     def collided(self) -> bool:
@@ -188,7 +216,7 @@ class Twin:
         if not self.watch_contacts:
             return self.collided()
         seen, self._contact_seen = self._contact_seen, False
-        return seen or self.collided()
+        return seen  # step_physics checked every step, the latest included
 
     def clearance(self, pose: Optional[Sequence[float]] = None) -> float:
         """Distance from the vehicle's body rectangle to the nearest obstacle (inf in an empty world)."""
