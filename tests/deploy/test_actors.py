@@ -244,3 +244,17 @@ def test_shipped_models_run_without_torch_scipy_onnx():
     res = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr
     assert res.stdout.startswith("ok merged.onnx")
+
+
+def test_bench_smoke(models, tmp_path):
+    from deploy import cmd_bench
+    from smartbsp.cli import main
+
+    scans = cmd_bench.make_scans(20, seed=1)
+    assert scans.shape == (20, 360) and np.isnan(scans).any() and (np.nan_to_num(scans, nan=9.0) > 0.5).all()
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--models", str(models), "--cycles", "30", "--scans", "10", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert [r["name"] for r in doc["results"]] == ["onnxruntime", "exact (625 paths)", "onnxruntime actors only"]
+    assert all(r["p50_us"] > 0 and r["cycles"] == 30 for r in doc["results"])
+    assert sum(doc["results"][0]["sources"].values()) == 30

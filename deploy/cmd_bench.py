@@ -1,0 +1,206 @@
+"""Measure planning-cycle latency on this machine: 360-point scan in, planned path out, p50 and p99.
+
+One cycle is what the car does per replan: the LaserScan ranges to body-frame points, then
+Algorithm 1 (`deploy.planner.Planner.plan`: grid, stop zone, one onnxruntime call for the five
+actors, argmax paths, collision check, fallbacks) to the sampled path. Scans are synthetic: 360
+beams over 360 degrees, each scan with 0 to 4 round obstacles (radius 0.1 to 0.4 m) placed at
+random 0.6 to 3.5 m ahead, so the planner's branches (direct, actor, fallback target, exact
+fallback, blocked) all occur; the counts are printed. Runs the onnxruntime planner and the exact
+planner (all 625 paths); bench/plan_latency.py adds the same pipeline with PyTorch eager actors.
+
+Examples:
+  smartbsp bench
+  smartbsp bench --models deploy/models --cycles 10000 --cpu 0 --json bench.json
+"""
+import logging
+import math
+import os
+import platform
+import time
+from dataclasses import dataclass
+from typing import Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from smartbsp.cli import InputError
+
+log = logging.getLogger("smartbsp.bench")
+
+BEAMS = 360
+ANGLE_MIN = -math.pi
+ANGLE_INCREMENT = 2.0 * math.pi / BEAMS
+GOAL = (6.0, 0.8)
+WARMUP = 300
+
+
+def make_scans(n: int, seed: int = 0, beams: int = BEAMS) -> np.ndarray:
+    """[n, beams] ranges of scans with 0-4 circular obstacles ahead; NaN where nothing is hit, as the
+    RPLIDAR driver reports a missing return (deploy/lidar)."""
+    rng = np.random.default_rng(seed)
+    angles = ANGLE_MIN + ANGLE_INCREMENT * np.arange(beams)
+    d = np.stack([np.cos(angles), np.sin(angles)], axis=1)  # [beams, 2]
+    scans = np.full((n, beams), np.inf)
+    for i in range(n):
+        for _ in range(rng.integers(0, 5)):
+            r, bearing = rng.uniform(0.6, 3.5), rng.uniform(-0.9, 0.9)
+            centre = r * np.array([math.cos(bearing), math.sin(bearing)])
+            radius = rng.uniform(0.1, 0.4)
+            along = d @ centre
+            disc = along**2 - (centre @ centre - radius**2)
+            with np.errstate(invalid="ignore"):
+                hit = np.where((disc >= 0) & (along > 0), along - np.sqrt(np.maximum(disc, 0.0)), np.inf)
+            scans[i] = np.minimum(scans[i], hit)
+    scans[~np.isfinite(scans)] = np.nan
+    return scans
+
+
+def plan_cycle(planner, ranges, goal=GOAL):
+    """One planning cycle: LaserScan ranges -> body-frame points -> Algorithm 1 -> Plan."""
+    from smartbsp.grid import scan_to_points
+
+    return planner.plan(scan_to_points(ranges, ANGLE_MIN, ANGLE_INCREMENT), goal)
+
+
+@dataclass(frozen=True)
+class Latency:
+    name: str
+    cycles: int
+    p50_us: float
+    p99_us: float
+    mean_us: float
+    max_us: float
+    sources: Dict[str, int]
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "cycles": self.cycles, "p50_us": self.p50_us, "p99_us": self.p99_us,
+                "mean_us": self.mean_us, "max_us": self.max_us, "sources": dict(self.sources)}
+
+
+def measure(name: str, cycle: Callable, scans: np.ndarray, cycles: int, warmup: int = WARMUP,
+            sources: Optional[Callable[[], Dict[str, int]]] = None) -> Latency:
+    """Time `cycle(ranges)` over `cycles` cycles, scans taken in turn, after `warmup` untimed ones."""
+    for i in range(warmup):
+        cycle(scans[i % len(scans)])
+    before = dict(sources()) if sources else {}
+    times = np.empty(cycles)
+    clock = time.perf_counter
+    for i in range(cycles):
+        ranges = scans[i % len(scans)]
+        t0 = clock()
+        cycle(ranges)
+        times[i] = clock() - t0
+    counts = {k: v - before.get(k, 0) for k, v in sources().items()} if sources else {}
+    us = times * 1e6
+    return Latency(name, cycles, float(np.percentile(us, 50)), float(np.percentile(us, 99)), float(us.mean()),
+                   float(us.max()), counts)
+
+
+def planner_pipeline(name: str, actors, spec) -> tuple:
+    """(name, cycle function, source counts function) for a Planner on `actors` (None: exact planner)."""
+    from .planner import Planner, PlannerConfig
+
+    planner = Planner(actors, PlannerConfig(spec=spec))
+    return name, (lambda ranges: plan_cycle(planner, ranges)), (lambda: planner.stats.by_source)
+
+
+def measure_pipeline(pipeline, scans: np.ndarray, cycles: int) -> Latency:
+    name, cycle, sources = pipeline
+    return measure(name, cycle, scans, cycles, sources=sources)
+
+
+def actors_pipeline(name: str, actors, spec, scans: np.ndarray) -> tuple:
+    """(name, cycle, None): the actors' call alone, on the scans' grids in turn (binned beforehand)."""
+    from smartbsp.grid import bin_scan
+
+    grids = [bin_scan(r, ANGLE_MIN, ANGLE_INCREMENT, spec)[None] for r in scans]
+    state = {"i": 0}
+
+    def cycle(ranges):  # the ranges are those of grids[i]: measure() walks the scans in the same order
+        i = state["i"]
+        state["i"] = (i + 1) % len(grids)
+        return actors.probs(grids[i])
+
+    return name, cycle, None
+
+
+def machine() -> dict:
+    cpu = platform.processor() or "unknown"
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    usable = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    return {"nproc": os.cpu_count(), "cpus_used": usable, "cpu": cpu, "python": platform.python_version(),
+            "load_average": [round(x, 2) for x in load]}
+
+
+def pin_cpu(cpu: Optional[int]) -> None:
+    if cpu is None:
+        return
+    if not hasattr(os, "sched_setaffinity"):
+        raise InputError("--cpu needs os.sched_setaffinity (Linux)")
+    try:
+        os.sched_setaffinity(0, {cpu})
+    except OSError as exc:
+        raise InputError(f"--cpu {cpu}: {exc}") from None
+
+
+def table(results: Sequence[Latency], baseline: str) -> List[str]:
+    """Lines of a side-by-side table; ratios are each row's time over the baseline row's."""
+    base = next(r for r in results if r.name == baseline)
+    lines = [f"{'pipeline':<26} {'p50 us':>9} {'p99 us':>9} {'mean us':>9} {'p50 x':>7} {'p99 x':>7}"]
+    for r in results:
+        lines.append(f"{r.name:<26} {r.p50_us:9.1f} {r.p99_us:9.1f} {r.mean_us:9.1f} "
+                     f"{r.p50_us / base.p50_us:7.2f} {r.p99_us / base.p99_us:7.2f}")
+    return lines
+
+
+def report(results: Sequence[Latency], baseline: str, cycles: int) -> None:
+    info = machine()
+    log.info("machine: nproc %s, CPU %s, pinned to %s, load average %s", info["nproc"], info["cpu"],
+             info["cpus_used"], info["load_average"])
+    log.info("%d cycles per pipeline, %d-beam scans, goal %s", cycles, BEAMS, GOAL)
+    for line in table(results, baseline):
+        log.info("%s", line)
+    for r in results:
+        if r.sources:
+            log.info("%s branches: %s", r.name, ", ".join(f"{k} {v}" for k, v in r.sources.items() if v))
+
+
+def add_arguments(parser):
+    parser.add_argument("--models", metavar="DIR", default=None, help="models folder (default: the shipped models)")
+    parser.add_argument("--cycles", type=int, default=10000, help="timed cycles per pipeline (default 10000)")
+    parser.add_argument("--scans", type=int, default=500, help="distinct synthetic scans, used in turn (default 500)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the synthetic scans")
+    parser.add_argument("--cpu", type=int, default=None, help="pin to this CPU (one core)")
+    parser.add_argument("--providers", default="CPUExecutionProvider",
+                        help="onnxruntime providers, comma-separated, in priority order")
+    parser.add_argument("--json", metavar="FILE", help="write the figures here")
+
+
+def run(args) -> int:
+    from smartbsp.grid import GridSpec
+
+    from .actors import DEFAULT_MODELS, load_actors
+
+    if args.cycles < 1 or args.scans < 1:
+        raise InputError("--cycles and --scans must be >= 1")
+    pin_cpu(args.cpu)
+    spec = GridSpec()
+    actors = load_actors(args.models or DEFAULT_MODELS, spec, providers=args.providers.split(","))
+    scans = make_scans(args.scans, args.seed)
+    results = [measure_pipeline(planner_pipeline("onnxruntime", actors, spec), scans, args.cycles),
+               measure_pipeline(planner_pipeline("exact (625 paths)", None, spec), scans, args.cycles),
+               measure_pipeline(actors_pipeline("onnxruntime actors only", actors, spec, scans), scans, args.cycles)]
+    report(results, "onnxruntime", args.cycles)
+    if args.json:
+        from smartbsp.cmd_evaluate import write_json_atomic
+
+        write_json_atomic(args.json, {"machine": machine(), "models": str(actors.folder),
+                                      "results": [r.to_dict() for r in results]})
+    return 0
