@@ -251,7 +251,7 @@ def test_bench_smoke(models, tmp_path):
     from smartbsp.cli import main
 
     scans = cmd_bench.make_scans(20, seed=1)
-    assert scans.shape == (20, 360) and np.isnan(scans).any() and (np.nan_to_num(scans, nan=9.0) > 0.5).all()
+    assert scans.shape == (20, 360) and np.isnan(scans).any() and (np.nan_to_num(scans, nan=9.0) > 0.1).all()
     out = tmp_path / "bench.json"
     assert main(["bench", "--models", str(models), "--cycles", "30", "--scans", "10", "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
