@@ -1,14 +1,21 @@
-"""The actor's ONNX graph, built node by node with `onnx.helper` from trained weights.
+"""The actors' ONNX graphs, built node by node with `onnx.helper` from trained weights.
 
 Why not `torch.onnx.export`: in torch 2.13 the default (dynamo) exporter cannot go below opset 18
 for this graph and writes IR version 10, which onnxruntime 1.10/1.11 and TensorRT 8.2 (JetPack 4.6
 on the Nano) do not load; the legacy TorchScript exporter still writes opset 13 but is deprecated
-and will go away. The actor is seven operators, so the graph is written here directly, in the
-contract's exact form, and a test checks it against the legacy exporter while that still exists.
+and will go away. An actor is a handful of operators, so its graph is written here directly, in the
+contract's form, and a test checks it against the legacy exporter while that still exists.
+
+Padding: the torch actor pads with 1.0 (free) before each convolution. TensorRT's ONNX parser up to
+8.2 accepts only zero constant padding (onnx-tensorrt: "Assertion failed: mode == constant &&
+value == 0"; non-zero values came after 8.2), so the files do not use a Pad node. Instead each
+convolution pads with zeros (Conv's own `pads`) and a constant [C, 5, 5] offset adds what the 1.0
+padding and the bias contribute at each position (`border_offset`, summed in float64): the same
+function up to float32 summation order (about 1e-7).
 
 Graph of one actor (DESIGN.md, "ONNX actor files"):
-  grid [N,1,5,5] -> Pad(1, value 1.0) -> Conv(C, 3x3) -> Relu -> Pad(1, value 1.0) -> Conv(1, 3x3)
-  [-> Relu for the `paper` variant] -> Reshape [N,5,5] -> Softmax(axis=1) -> probs [N,5,5]
+  grid [N,1,5,5] -> Conv(C, 3x3, zero pads) -> Add(conv1.offset) -> Relu -> Conv(1, 3x3, zero pads)
+  -> Add(conv2.offset) [-> Relu for the `paper` variant] -> Reshape [N,5,5] -> Softmax(axis=1) -> probs
 """
 from typing import Sequence
 
@@ -24,39 +31,32 @@ INPUT_NAME = "grid"
 OUTPUT_NAME = "probs"
 BATCH_DIM = "N"
 PRODUCER = "smartbsp.training.onnx_graph"
+PAD_VALUE = 1.0  # the actor pads its input and its hidden layer with 1.0 (training/networks.py)
+WEIGHT_NAMES = ("conv1.weight", "conv1.offset", "conv2.weight", "conv2.offset")
+
+
+def border_offset(weight: np.ndarray, bias: np.ndarray, pad_value: float = PAD_VALUE) -> np.ndarray:
+    """[C_out, 5, 5] what a 3x3 convolution's padding (of `pad_value`) and bias add at each position.
+
+    conv(pad(h, pad_value)) + bias == conv(pad(h, 0)) + border_offset(weight, bias) in exact
+    arithmetic; the sums here are in float64, rounded once to float32.
+    """
+    w = weight.astype(np.float64).sum(axis=1)  # [C_out, 3, 3]: the padding is the same in every channel
+    ring = np.zeros((SECTORS + 2, RINGS + 2))
+    ring[0, :] = ring[-1, :] = ring[:, 0] = ring[:, -1] = pad_value
+    out = np.zeros((weight.shape[0], SECTORS, RINGS))
+    for dy in range(3):
+        for dx in range(3):
+            out += w[:, dy, dx, None, None] * ring[None, dy:dy + SECTORS, dx:dx + RINGS]
+    return (out + bias.astype(np.float64)[:, None, None]).astype(np.float32)
 
 
 def actor_weights(actor) -> dict:
-    """float32 numpy weights of a torch Actor: w1 [C,1,3,3], b1 [C], w2 [1,C,3,3], b2 [1], variant."""
+    """A torch Actor as the graphs' float32 weights: w1 [C,1,3,3], o1 [C,5,5], w2 [1,C,3,3], o2 [1,5,5]."""
     sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in actor.state_dict().items()}
-    return {"w1": sd["conv1.weight"], "b1": sd["conv1.bias"], "w2": sd["conv2.weight"], "b2": sd["conv2.bias"],
+    return {"w1": sd["conv1.weight"], "o1": border_offset(sd["conv1.weight"], sd["conv1.bias"]),
+            "w2": sd["conv2.weight"], "o2": border_offset(sd["conv2.weight"], sd["conv2.bias"]),
             "variant": actor.variant}
-
-
-def _conv_nodes(prefix: str, final_relu: bool, groups: int = 1):
-    """Pad -> Conv -> Relu -> Pad -> Conv [-> Relu]: the node list; the last output is `<prefix>logits`."""
-    p = prefix
-    nodes = [
-        helper.make_node("Pad", [INPUT_NAME, p + "pads", p + "pad_value"], [p + "padded1"], mode="constant",
-                         name=p + "pad1"),
-        helper.make_node("Conv", [p + "padded1", p + "conv1.weight", p + "conv1.bias"], [p + "conv1"],
-                         kernel_shape=[3, 3], name=p + "conv1"),
-        helper.make_node("Relu", [p + "conv1"], [p + "hidden"], name=p + "relu1"),
-        helper.make_node("Pad", [p + "hidden", p + "pads", p + "pad_value"], [p + "padded2"], mode="constant",
-                         name=p + "pad2"),
-        helper.make_node("Conv", [p + "padded2", p + "conv2.weight", p + "conv2.bias"],
-                         [p + ("conv2" if final_relu else "logits")], kernel_shape=[3, 3], group=groups,
-                         name=p + "conv2"),
-    ]
-    if final_relu:
-        nodes.append(helper.make_node("Relu", [p + "conv2"], [p + "logits"], name=p + "relu2"))
-    return nodes
-
-
-def _pad_initializers(prefix: str):
-    pads = np.array([0, 0, 1, 1, 0, 0, 1, 1], dtype=np.int64)  # [begin N, C, H, W, end N, C, H, W]
-    return [numpy_helper.from_array(pads, prefix + "pads"),
-            numpy_helper.from_array(np.array(1.0, dtype=np.float32), prefix + "pad_value")]
 
 
 def _io(out_shape: Sequence):
@@ -74,33 +74,36 @@ def _model(graph) -> onnx.ModelProto:
 def actor_model(weights: dict, name: str = "smartbsp_actor") -> onnx.ModelProto:
     """One actor's ONNX model (the contract's per-actor file) from `actor_weights(actor)`."""
     final_relu = weights["variant"] == "paper"
-    nodes = _conv_nodes("", final_relu)
+    nodes = [
+        helper.make_node("Conv", [INPUT_NAME, "conv1.weight"], ["conv1"], kernel_shape=[3, 3], pads=[1, 1, 1, 1],
+                         name="conv1"),
+        helper.make_node("Add", ["conv1", "conv1.offset"], ["conv1_offset"], name="conv1_offset"),
+        helper.make_node("Relu", ["conv1_offset"], ["hidden"], name="relu1"),
+        helper.make_node("Conv", ["hidden", "conv2.weight"], ["conv2"], kernel_shape=[3, 3], pads=[1, 1, 1, 1],
+                         name="conv2"),
+        helper.make_node("Add", ["conv2", "conv2.offset"], ["conv2_offset" if final_relu else "logits"],
+                         name="conv2_offset"),
+    ]
+    if final_relu:
+        nodes.append(helper.make_node("Relu", ["conv2_offset"], ["logits"], name="relu2"))
     nodes += [
         helper.make_node("Reshape", ["logits", "shape"], ["logits2d"], name="reshape"),
         helper.make_node("Softmax", ["logits2d"], [OUTPUT_NAME], axis=1, name="softmax_rows"),
     ]
-    inits = _pad_initializers("") + [
-        numpy_helper.from_array(weights["w1"], "conv1.weight"),
-        numpy_helper.from_array(weights["b1"], "conv1.bias"),
-        numpy_helper.from_array(weights["w2"], "conv2.weight"),
-        numpy_helper.from_array(weights["b2"], "conv2.bias"),
-        numpy_helper.from_array(np.array([-1, SECTORS, RINGS], dtype=np.int64), "shape"),
-    ]
+    inits = [numpy_helper.from_array(weights[key], name) for key, name in zip(("w1", "o1", "w2", "o2"), WEIGHT_NAMES)]
+    inits.append(numpy_helper.from_array(np.array([-1, SECTORS, RINGS], dtype=np.int64), "shape"))
     grid, probs = _io([SECTORS, RINGS])
     return _model(helper.make_graph(nodes, name, [grid], [probs], initializer=inits))
 
 
-def conv_as_matrix(weight: np.ndarray, bias: np.ndarray, pad_value: float = 1.0):
-    """A 3x3 convolution over a padded 5x5 grid as an affine map on the flattened grid: (A, c).
+def conv_as_matrix(weight: np.ndarray) -> np.ndarray:
+    """A 3x3 zero-padded convolution on a 5x5 grid as a matrix on the flattened grid.
 
-    For input h [C_in, 5, 5] padded by 1 with `pad_value`, `conv(pad(h)) = h.reshape(-1) @ A + c` with
-    A [C_in*25, C_out*25] holding copies of the weights (no arithmetic) and c [C_out*25] the bias plus
-    the weights that fall on the padding, summed in float64.
+    For h [C_in, 5, 5], `conv(pad(h, 0)).reshape(-1) == h.reshape(-1) @ A` with A [C_in*25, C_out*25]
+    holding copies of the weights (and zeros): no arithmetic.
     """
     c_out, c_in = weight.shape[:2]
     a = np.zeros((c_in, SECTORS, RINGS, c_out, SECTORS, RINGS), dtype=np.float32)
-    border = np.zeros((c_out, SECTORS, RINGS), dtype=np.float64)
-    w64 = weight.astype(np.float64)
     for i in range(SECTORS):
         for j in range(RINGS):
             for dy in range(3):
@@ -108,24 +111,21 @@ def conv_as_matrix(weight: np.ndarray, bias: np.ndarray, pad_value: float = 1.0)
                     ii, jj = i + dy - 1, j + dx - 1
                     if 0 <= ii < SECTORS and 0 <= jj < RINGS:
                         a[:, ii, jj, :, i, j] = weight[:, :, dy, dx].T
-                    else:
-                        border[:, i, j] += pad_value * w64[:, :, dy, dx].sum(axis=1)
-    c = border + bias.astype(np.float64)[:, None, None]
-    return a.reshape(c_in * SECTORS * RINGS, c_out * SECTORS * RINGS), c.reshape(-1).astype(np.float32)
+    return a.reshape(c_in * SECTORS * RINGS, c_out * SECTORS * RINGS)
 
 
 def merged_model(weights: Sequence[dict], name: str = "smartbsp_actors") -> onnx.ModelProto:
     """All actors as one graph: grid [N,1,5,5] -> probs [N, K actors, 5 rows, 5 columns].
 
-    Each actor's two padded convolutions on the fixed 5x5 grid are affine maps, written here as
-    their exact matrices (`conv_as_matrix`): one Gemm [25 -> K*C*25] computes every actor's hidden
-    layer, one batched MatMul [K, C*25 -> 25] every actor's logits. Per actor this is the same
-    function as its own file up to float32 summation order (about 1e-7); in onnxruntime it costs one
-    actor file's time for all K (no padding copies, no NCHWc reorders), for one grid and for 2^16.
-    (A convolution form, Conv + border offset + block-diagonal Conv, was measured 20-40% slower for
-    one grid and 3x slower for 2^16.) Rows that see the same inputs tie exactly in exact arithmetic;
-    in float32 neither torch's convolution nor onnxruntime's (nor this form) gives every position
-    bit-identical arithmetic, so such ties come out as 1-ulp near-ties on either side, which is why
+    Each actor's two convolutions on the fixed 5x5 grid are affine maps, written here as their
+    exact matrices (`conv_as_matrix`) and offsets: one Gemm [25 -> K*C*25] computes every actor's
+    hidden layer, one batched MatMul [K, C*25 -> 25] every actor's logits. Per actor this is the same
+    function as its own file up to float32 summation order (about 1e-7); under onnxruntime it costs
+    one actor file's time for all K (no NCHWc reorders, 11 nodes), for one grid and for 2^16.
+    (A convolution form, one Conv with K*C channels and a block-diagonal one, was 20-40% slower for
+    one grid and 3x slower for 2^16.) Rows that see the same inputs tie in exact arithmetic; in
+    float32 neither torch's convolution nor onnxruntime's (nor this form) gives every position
+    bit-identical arithmetic, so such ties come out as one-ulp near-ties on either side, which is why
     parity reports argmax differences within a margin of 1e-6 as ties (training/parity.py).
     """
     variants = {w["variant"] for w in weights}
@@ -134,9 +134,7 @@ def merged_model(weights: Sequence[dict], name: str = "smartbsp_actors") -> onnx
     final_relu = variants.pop() == "paper"
     k = len(weights)
     cells = SECTORS * RINGS
-    first = [conv_as_matrix(w["w1"], w["b1"]) for w in weights]
-    second = [conv_as_matrix(w["w2"], w["b2"]) for w in weights]
-    hidden = first[0][0].shape[1]
+    hidden = weights[0]["w1"].shape[0] * cells
     nodes = [
         helper.make_node("Reshape", [INPUT_NAME, "flat_shape"], ["grid_flat"], name="flatten"),
         helper.make_node("Gemm", ["grid_flat", "layer1.matrix", "layer1.offset"], ["layer1"], name="layer1"),
@@ -144,11 +142,11 @@ def merged_model(weights: Sequence[dict], name: str = "smartbsp_actors") -> onnx
         helper.make_node("Reshape", ["hidden", "hidden_shape"], ["hidden_by_actor"], name="split_actors"),
         helper.make_node("Transpose", ["hidden_by_actor"], ["hidden_actor_major"], perm=[1, 0, 2], name="actor_major"),
         helper.make_node("MatMul", ["hidden_actor_major", "layer2.matrix"], ["layer2"], name="layer2"),
-        helper.make_node("Add", ["layer2", "layer2.offset"], ["layer2_biased" if final_relu else "logits"],
+        helper.make_node("Add", ["layer2", "layer2.offset"], ["layer2_offset" if final_relu else "logits"],
                          name="layer2_offset"),
     ]
     if final_relu:
-        nodes.append(helper.make_node("Relu", ["layer2_biased"], ["logits"], name="relu2"))
+        nodes.append(helper.make_node("Relu", ["layer2_offset"], ["logits"], name="relu2"))
     nodes += [
         helper.make_node("Transpose", ["logits"], ["logits_batch_major"], perm=[1, 0, 2], name="batch_major"),
         helper.make_node("Reshape", ["logits_batch_major", "out_shape"], ["logits_grid"], name="unflatten"),
@@ -156,11 +154,11 @@ def merged_model(weights: Sequence[dict], name: str = "smartbsp_actors") -> onnx
     ]
     inits = [
         numpy_helper.from_array(np.array([-1, cells], dtype=np.int64), "flat_shape"),
-        numpy_helper.from_array(np.concatenate([a for a, _ in first], axis=1), "layer1.matrix"),
-        numpy_helper.from_array(np.concatenate([c for _, c in first]), "layer1.offset"),
+        numpy_helper.from_array(np.concatenate([conv_as_matrix(w["w1"]) for w in weights], axis=1), "layer1.matrix"),
+        numpy_helper.from_array(np.concatenate([w["o1"].reshape(-1) for w in weights]), "layer1.offset"),
         numpy_helper.from_array(np.array([-1, k, hidden], dtype=np.int64), "hidden_shape"),
-        numpy_helper.from_array(np.stack([a for a, _ in second]), "layer2.matrix"),
-        numpy_helper.from_array(np.stack([c for _, c in second])[:, None, :], "layer2.offset"),
+        numpy_helper.from_array(np.stack([conv_as_matrix(w["w2"]) for w in weights]), "layer2.matrix"),
+        numpy_helper.from_array(np.stack([w["o2"].reshape(1, cells) for w in weights]), "layer2.offset"),
         numpy_helper.from_array(np.array([-1, k, SECTORS, RINGS], dtype=np.int64), "out_shape"),
     ]
     grid, probs = _io([k, SECTORS, RINGS])
@@ -170,9 +168,9 @@ def merged_model(weights: Sequence[dict], name: str = "smartbsp_actors") -> onnx
 def weights_from_model(model: onnx.ModelProto) -> dict:
     """The weights of an actor file written by `actor_model` (by initializer name), for `merged_model`."""
     inits = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
-    missing = [n for n in ("conv1.weight", "conv1.bias", "conv2.weight", "conv2.bias") if n not in inits]
+    missing = [n for n in WEIGHT_NAMES if n not in inits]
     if missing:
         raise ValueError(f"not an actor graph from {PRODUCER}: no initializer {missing}")
     variant = "paper" if any(n.op_type == "Relu" and n.output[0] == "logits" for n in model.graph.node) else "linear"
-    return {"w1": inits["conv1.weight"], "b1": inits["conv1.bias"], "w2": inits["conv2.weight"],
-            "b2": inits["conv2.bias"], "variant": variant}
+    w1, o1, w2, o2 = (inits[n] for n in WEIGHT_NAMES)
+    return {"w1": w1, "o1": o1, "w2": w2, "o2": o2, "variant": variant}
