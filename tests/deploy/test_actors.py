@@ -258,3 +258,38 @@ def test_bench_smoke(models, tmp_path):
     assert [r["name"] for r in doc["results"]] == ["onnxruntime", "exact (625 paths)", "onnxruntime actors only"]
     assert all(r["p50_us"] > 0 and r["cycles"] == 30 for r in doc["results"])
     assert sum(doc["results"][0]["sources"].values()) == 30
+
+
+def test_folder_from_another_exporter_runs_composed(tmp_path):
+    """A contract folder from elsewhere (here torch's legacy exporter, no merged.onnx) loads and is composed."""
+    import hashlib
+    import io
+    import warnings
+
+    torch = pytest.importorskip("torch")
+    from training.networks import Actor
+
+    torch.manual_seed(4)
+    actors = [Actor("paper").eval() for _ in range(5)]
+    entries = []
+    for k, actor in enumerate(actors):
+        buf = io.BytesIO()
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                torch.onnx.export(actor, torch.ones(1, 1, 5, 5), buf, dynamo=False, opset_version=13,
+                                  input_names=["grid"], output_names=["probs"],
+                                  dynamic_axes={"grid": {0: "batch"}, "probs": {0: "batch"}})
+        except Exception as exc:  # deprecated exporter gone: nothing to compare with
+            pytest.skip(f"legacy torch.onnx exporter unavailable: {exc}")
+        (tmp_path / f"a{k}.onnx").write_bytes(buf.getvalue())
+        entries.append({"target_sector": k, "path": f"a{k}.onnx", "sha256": hashlib.sha256(buf.getvalue()).hexdigest()})
+    (tmp_path / "manifest.json").write_text(json.dumps({"format": "smartbsp.models/1", "grid": SPEC.to_dict(),
+                                                        "actors": entries}))
+    runtime = load_actors(tmp_path, SPEC)
+    assert runtime.merged_source == "composed"
+    grids = check_grids()
+    with torch.no_grad():
+        want = torch.stack([a(torch.from_numpy(grids[:, None])) for a in actors], dim=1).numpy()
+    np.testing.assert_allclose(runtime.probs(grids), want, atol=1e-6, rtol=0)
+    np.testing.assert_array_equal(runtime.probs(grids), runtime.probs_per_file(grids))
