@@ -74,6 +74,7 @@ class ClosedLoopConfig:
     max_sim_time_s: Optional[float] = None  # cap below the world's time_limit (ends as "timeout")
     inflation_m: float = 0.0  # the planner's path collision inflation (PlannerConfig.inflation)
     speed_mps: Optional[float] = None  # tracker speed; None: the tracker's default (0.3 m/s)
+    lookahead_m: Optional[float] = None  # tracker look-ahead; None: the tracker's default
     realtime_gui: bool = True  # with gui, pace the loop at real time so it can be watched
 
     def __post_init__(self):
@@ -173,22 +174,21 @@ def load_actors_cached(models: Optional[str], spec: GridSpec):
     return _ACTORS_CACHE[key]
 
 
-def make_tracker(vehicle: str, tracker: str, speed_mps: Optional[float] = None):
+def make_tracker(vehicle: str, tracker: str, speed_mps: Optional[float] = None, lookahead_m: Optional[float] = None):
+    """The deploy tracker for a vehicle: the paper's heading PID ("pid") or pure pursuit (JetRacer
+    only), with the tracker's own defaults unless speed or look-ahead are given."""
     if tracker not in TRACKERS:
         raise InputError("--tracker: expected {}, got {!r}".format(" | ".join(TRACKERS), tracker))
+    over = {k: v for k, v in (("speed_mps", speed_mps), ("lookahead_m", lookahead_m)) if v is not None}
     if vehicle == "diffdrive":
         if tracker != "pid":
             raise InputError("--tracker pure_pursuit is for the Ackermann car; the diffdrive robot uses pid")
-        cfg = DiffDriveTrackerConfig()
-        return DiffDrivePIDTracker(cfg if speed_mps is None else DiffDriveTrackerConfig(speed_mps=speed_mps))
-    if tracker == "pure_pursuit":
-        params = VEHICLE_PARAMS[vehicle]
-        return PurePursuitTracker(PurePursuitConfig(
-            speed_mps=PurePursuitConfig().speed_mps if speed_mps is None else speed_mps,
-            wheelbase_m=params.wheelbase_m, max_steer_rad=params.max_steer_rad))
+        return DiffDrivePIDTracker(DiffDriveTrackerConfig(**over))
     params = VEHICLE_PARAMS[vehicle]
-    return PIDHeadingTracker(PIDTrackerConfig(
-        speed_mps=PIDTrackerConfig().speed_mps if speed_mps is None else speed_mps, max_steer_rad=params.max_steer_rad))
+    if tracker == "pure_pursuit":
+        return PurePursuitTracker(PurePursuitConfig(wheelbase_m=params.wheelbase_m, max_steer_rad=params.max_steer_rad,
+                                                    **over))
+    return PIDHeadingTracker(PIDTrackerConfig(max_steer_rad=params.max_steer_rad, **over))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -217,7 +217,7 @@ def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Option
     planner = Planner(actors if planner_kind == "smartbsp" else None,
                       PlannerConfig(spec=spec, inflation=config.inflation_m,
                                     stop_zone_half_width_m=params.width_m / 2.0 + 0.03))
-    trk = make_tracker(vehicle, tracker, config.speed_mps)
+    trk = make_tracker(vehicle, tracker, config.speed_mps, config.lookahead_m)
     rng = np.random.default_rng(seed)
     twin_cfg = TwinConfig(vehicle=vehicle, lidar=config.lidar, timing=config.timing, gui=gui)
     with Twin(world, twin_cfg, rng=rng) as twin:
