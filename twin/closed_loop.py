@@ -33,7 +33,7 @@ from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
-from deploy.navigator import Navigator, NavigatorConfig
+from deploy.navigator import STOP_REASONS, Navigator, NavigatorConfig
 from deploy.planner import SOURCES, Planner, PlannerConfig
 from deploy.tracker import (
     DiffDrivePIDTracker,
@@ -112,6 +112,8 @@ class RunResult:
     planned_paths: Tuple[np.ndarray, ...]  # each [S, 2] world frame, one per replan with a free path
     world_data: World
     part_times_s: Dict[str, float] = field(default_factory=dict)  # wall time per part of the loop (bench)
+    stop_ticks: Dict[str, int] = field(default_factory=dict)  # control ticks per Navigator stop reason
+    last_source: Optional[str] = None  # the Algorithm-1 source of the last plan (why a run ended)
 
     @property
     def reached(self) -> bool:
@@ -136,6 +138,7 @@ class RunResult:
             "goal": list(self.world_data.goal), "goal_tolerance": self.world_data.goal_tolerance,
             "final_distance_m": _round(self.final_distance_m),
             "safety_stops": self.safety_stops, "blocked": self.blocked, "sources": dict(self.sources),
+            "stop_ticks": dict(self.stop_ticks), "last_source": self.last_source,
             "wall_time_s": _round(self.wall_time_s, 3),
         }
 
@@ -228,7 +231,7 @@ def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Option
         if gui:
             _gui_camera(twin, world)
         result = _loop(twin, nav, world, config, gui)
-    outcome, traj, points, paths, wall, min_clear, final_dist, parts = result
+    outcome, traj, points, paths, wall, min_clear, final_dist, parts, stops = result
     return RunResult(
         world=world.name, world_file=world_file, planner=planner_kind,
         models=(os.fspath(models) if models is not None else ("deploy/models" if planner_kind == "smartbsp" else None)),
@@ -240,7 +243,7 @@ def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Option
         safety_stops=planner.stats.safety_stops, blocked=planner.stats.by_source["blocked"],
         sources={s: int(planner.stats.by_source[s]) for s in SOURCES}, final_distance_m=final_dist,
         trajectory=traj, observed_points=points, planned_paths=paths, world_data=world,
-        part_times_s=parts)
+        part_times_s=parts, stop_ticks=stops, last_source=nav.plan.source if nav.plan is not None else None)
 
 
 def _gui_camera(twin: Twin, world: World) -> None:
@@ -264,6 +267,7 @@ def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gu
     scan = twin.scan()
     view = twin.planner_view(scan)
     parts = {"physics": 0.0, "lidar": 0.0, "navigator": 0.0}
+    stops = {reason: 0 for reason in STOP_REASONS}
     clock = time.perf_counter
     wall0 = clock()
     tick = 0
@@ -288,6 +292,8 @@ def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gu
         t0 = clock()
         cmd = nav.update(pose, dt, view, scan.pose if view is not None else None)
         parts["navigator"] += clock() - t0
+        if cmd.stop_reason is not None:
+            stops[cmd.stop_reason] += 1
         if view is not None and len(view):
             points_seen.append(body_to_world(view, scan.pose))
         if cmd.replanned and cmd.plan is not None and cmd.plan.ok:
@@ -318,4 +324,4 @@ def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gu
     pts = np.concatenate(points_seen) if points_seen else np.zeros((0, 2))
     if len(pts):
         pts = np.unique(np.round(pts / POINT_CELL_M).astype(np.int64), axis=0) * POINT_CELL_M
-    return outcome, traj, pts, tuple(paths), wall, min_clear, twin.distance_to_goal(), parts
+    return outcome, traj, pts, tuple(paths), wall, min_clear, twin.distance_to_goal(), parts, stops
