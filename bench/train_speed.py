@@ -112,7 +112,7 @@ def main(argv=None) -> int:
     cfg = paper.replace(grids=max(paper.batch_size, int(round(paper.grids * args.fraction))))
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        train(cfg, tmp, eval_grids=0)
+        train(cfg, tmp, eval_grids=0, threads=args.threads)
         ours_s = time.perf_counter() - t0
     ours_rate = cfg.grids_seen * SECTORS / ours_s
     paper_visits = paper.grids_seen * SECTORS

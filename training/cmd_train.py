@@ -71,17 +71,15 @@ def config_from_args(args):
 
 
 def run(args) -> int:
-    import torch
-
     from .train import train
 
     cfg = config_from_args(args)
     if args.threads < 1:
         raise InputError(f"--threads must be >= 1, got {args.threads}")
-    torch.set_num_threads(args.threads)
     log.info("preset %s: %s", args.preset, cfg)
     out = train(cfg, args.out, progress=not args.no_progress, restart=args.restart,
-                keep_state=args.keep_state, eval_grids=args.eval_grids, extra_meta={"preset": args.preset})
+                keep_state=args.keep_state, eval_grids=args.eval_grids, extra_meta={"preset": args.preset},
+                threads=args.threads)
     from .checkpoints import read_meta
 
     heldout = read_meta(out).get("metrics", {}).get("heldout")

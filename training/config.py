@@ -100,7 +100,10 @@ class TrainConfig:
 
 PRESETS = {
     "paper": TrainConfig(),
-    "default": TrainConfig(),  # replaced below once measured; see docs/training.md
+    # docs/training.md: the linear variant (the paper's final ReLU kills whole actors), 64 hidden
+    # channels, batches of 100 grids with 4 sampled paths each, 50,000 grids, lr decaying to 0.
+    "default": TrainConfig(variant="linear", channels=64, batch_size=100, samples_per_grid=4,
+                           grids=50000, lr_schedule="linear", checkpoint_every=100),
 }
 
 

@@ -200,14 +200,28 @@ def _prepare(cfg: TrainConfig, out: Path, restart: bool) -> Optional[dict]:
 
 def train(cfg: TrainConfig, out_dir, *, progress: bool = False, restart: bool = False,
           keep_state: bool = False, eval_grids: int = 2000,
-          on_batch: Optional[Callable[[int], None]] = None, extra_meta: Optional[dict] = None) -> Path:
+          on_batch: Optional[Callable[[int], None]] = None, extra_meta: Optional[dict] = None,
+          threads: Optional[int] = 1) -> Path:
     """Train the five actors with `cfg`, writing a checkpoints folder at `out_dir`; returns it.
 
     Resumes from `out_dir/train_state.pt` when an interrupted run of the same config left one
     (a finished run of the same config is returned as is). `on_batch(batches_done)` is called
     after every batch (tests interrupt a run from it). `eval_grids` held-out `authors` grids
-    (seed 1) are scored at the end and stored in checkpoint.json (0 to skip).
+    (seed 1) are scored at the end and stored in checkpoint.json (0 to skip). `threads` torch CPU
+    threads are used during the run (default 1, the fastest for these tiny tensors, and the only
+    sane choice on a shared machine: more threads spin against each other); None leaves torch's.
     """
+    if threads is None:
+        return _train(cfg, out_dir, progress, restart, keep_state, eval_grids, on_batch, extra_meta)
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        return _train(cfg, out_dir, progress, restart, keep_state, eval_grids, on_batch, extra_meta)
+    finally:
+        torch.set_num_threads(before)
+
+
+def _train(cfg, out_dir, progress, restart, keep_state, eval_grids, on_batch, extra_meta) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     state = _prepare(cfg, out, restart)

@@ -100,7 +100,7 @@ def test_load_policy_matches_the_bank(tiny_run):
 
 def test_training_lowers_the_mean_cost(tmp_path):
     """Mean argmax-path cost on held-out grids: the untrained actors vs 2 epochs on 1,000 grids."""
-    cfg = preset("default").replace(grids=1000, epochs=2, batch_size=10, lr_schedule="constant")
+    cfg = preset("paper").replace(grids=1000, epochs=2, variant="linear")
     out = train(cfg, tmp_path / "learn", eval_grids=0)
     paths = PathSet()
     grids = make_grids("authors", 2000, 1)
