@@ -16,6 +16,7 @@ import logging
 import multiprocessing
 import os
 import re
+import sys
 import time
 from dataclasses import dataclass, replace
 from typing import Any, Dict, List, Optional, Sequence, Tuple
@@ -148,6 +149,10 @@ def summary_line(data: Dict[str, Any]) -> str:
 
 
 def _run_one(args) -> int:
+    has_display = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    if args.gui and sys.platform.startswith("linux") and not has_display:
+        # PyBullet's GUI would print "cannot connect to X server" and end the process itself
+        raise InputError("--gui needs a display (DISPLAY is not set); run headless without --gui")
     world, source = resolve_world(args.world, args.start, args.goal, args.goal_tolerance, args.time_limit)
     result = run_closed_loop(world, args.planner, args.models, args.vehicle, args.tracker, args.seed, args.gui,
                              _config(args), world_file=source)
