@@ -7,6 +7,14 @@ Algorithm-1 planner for a path, puts the path in the world at the pose the scan 
 and the tracker follows it. It commands a stop, and says why, whenever the planner finds no free
 path, a point lies in the stop zone, or the goal is reached. The car's drive loop and the twin's
 closed loop both call `Navigator.update`, so what the twin validates is what drives the car.
+
+Recovery (beyond the paper, on by default): A2 is fixed straight ahead, so an obstacle close in
+front can leave none of the 625 paths free, and standing still the car would see the same scan
+for ever. After such a stop the navigator backs up slowly, turning the nose toward the goal's side
+(or the freer side of the grid), for a set distance, then plans again; only while the space
+behind the car is clear in the full 360-degree scan, and at most `max_attempts` times in a row
+before it stays stopped. Pass the whole scan, not only the planner's field of view: the planner
+bins only what lies in its grid, the recovery needs what lies behind.
 """
 import math
 import time
@@ -15,8 +23,25 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
+from smartbsp.grid import SECTORS
+from smartbsp.vehicle import JETRACER
+
 from .planner import Plan, Planner
 from .tracker import path_to_world
+
+
+@dataclass(frozen=True)
+class RecoveryConfig:
+    """Backing up after a stop with no free path. Body-frame figures default to the JetRacer."""
+
+    enabled: bool = True
+    speed_mps: float = 0.15
+    distance_m: float = 0.4
+    turn: float = 0.3  # steering angle (rad) for the car, yaw rate (rad/s) for the diffdrive robot
+    rear_x_m: float = JETRACER.body_center_x_m - JETRACER.length_m / 2.0  # the car's back, body frame
+    half_width_m: float = JETRACER.width_m / 2.0 + 0.03
+    rear_clearance_m: float = 0.25  # free space needed behind the back to keep reversing
+    max_attempts: int = 3  # consecutive recoveries without a free path before staying stopped
 
 
 @dataclass(frozen=True)
@@ -25,10 +50,14 @@ class NavigatorConfig:
     goal_tolerance_m: float = 0.5
     planning_origin_m: Tuple[float, float] = (0.0, 0.0)  # the LiDAR's (x, y) in the body frame
     scan_timeout_s: float = 0.5  # no scan for this long: stop (a silent LiDAR must not drive blind)
+    steering: str = "ackermann"  # the command's second value: "ackermann" angle or "yaw_rate"
+    recovery: RecoveryConfig = RecoveryConfig()
 
     def __post_init__(self):
         if not 0.0 < self.replan_fraction <= 1.0:
             raise ValueError(f"replan_fraction must be in (0, 1], got {self.replan_fraction}")
+        if self.steering not in ("ackermann", "yaw_rate"):
+            raise ValueError(f"steering must be 'ackermann' or 'yaw_rate', got {self.steering!r}")
 
 
 @dataclass(frozen=True)
@@ -40,6 +69,7 @@ class NavCommand:
     stop_reason: Optional[str] = None  # "goal", "blocked", "safety_stop", "no_scan", or None
     replanned: bool = False
     plan: Optional[Plan] = None
+    recovering: bool = False  # backing up after a stop with no free path
 
 
 STOP_REASONS = ("goal", "blocked", "safety_stop", "no_scan")
@@ -69,6 +99,12 @@ class Navigator:
         self._driven = 0.0
         self._last_xy: Optional[np.ndarray] = None
         self._since_scan = 0.0
+        self._scan_body: Optional[np.ndarray] = None
+        self._recovery_left = 0.0  # metres still to back up; 0 when not recovering
+        self._recovery_turn = 0.0
+        self._recovery_attempts = 0
+        self.recoveries = 0
+        self._last_recovery_xy: Optional[np.ndarray] = None
 
     def planning_pose(self, pose: Sequence[float]) -> Tuple[float, float, float]:
         """World pose of the planning frame (the LiDAR's position, the body's heading)."""
@@ -112,16 +148,63 @@ class Navigator:
             return NavCommand(0.0, 0.0, "goal")
         replanned = False
         self._since_scan = 0.0 if scan_points_body is not None else self._since_scan + dt
+        if scan_points_body is not None:
+            self._scan_body = np.asarray(scan_points_body, dtype=np.float64).reshape(-1, 2)
         if self._since_scan > self.config.scan_timeout_s:
             return NavCommand(0.0, 0.0, "no_scan", False, self.plan)
-        if scan_points_body is not None and self._replan_due():
+        if scan_points_body is not None and self._recovery_left <= 0.0 and self._replan_due():
             self._replan(scan_points_body, pose if scan_pose is None else scan_pose)
             replanned = True
+        if self._recovery_left > 0.0:
+            return self._recover(pose)
         if self.plan is None:
             return NavCommand(0.0, 0.0, "no_scan")
-        if not self.plan.ok:
-            return NavCommand(0.0, 0.0, "blocked", replanned, self.plan)
-        if self.plan.safety_stop:
-            return NavCommand(0.0, 0.0, "safety_stop", replanned, self.plan)
+        if not self.plan.ok or self.plan.safety_stop:
+            reason = "blocked" if not self.plan.ok else "safety_stop"
+            if replanned and self._start_recovery(pose):
+                return self._recover(pose, replanned)
+            return NavCommand(0.0, 0.0, reason, replanned, self.plan)
+        self._recovery_attempts = 0
         speed, steer = self.tracker.update(self.path_world, pose, dt)
         return NavCommand(float(speed), float(steer), None, replanned, self.plan)
+
+    def rear_clear(self) -> bool:
+        """No point of the latest scan in the box behind the car that backing up would sweep."""
+        r = self.config.recovery
+        if self._scan_body is None:
+            return False
+        x, y = self._scan_body[:, 0], self._scan_body[:, 1]
+        with np.errstate(invalid="ignore"):
+            behind = (x <= r.rear_x_m) & (x >= r.rear_x_m - r.rear_clearance_m) & (np.abs(y) <= r.half_width_m)
+        return not bool(behind.any())
+
+    def _start_recovery(self, pose) -> bool:
+        r = self.config.recovery
+        if not r.enabled or self._recovery_attempts >= r.max_attempts or not self.rear_clear():
+            return False
+        goal = world_to_frame(self.goal[None], pose)[0]
+        bearing = math.atan2(goal[1], goal[0])
+        if abs(bearing) > math.radians(5.0):
+            side = math.copysign(1.0, bearing)
+        else:  # goal straight ahead: turn toward the side of the grid with more free cells
+            free = self.plan.grid.sum(axis=1)
+            side = 1.0 if free[: SECTORS // 2].sum() >= free[SECTORS // 2 + 1:].sum() else -1.0
+        # reversing, a left steering angle turns the nose right: steer against the wanted side
+        self._recovery_turn = -side * r.turn if self.config.steering == "ackermann" else side * r.turn
+        self._recovery_left = r.distance_m
+        self._recovery_attempts += 1
+        self.recoveries += 1
+        return True
+
+    def _recover(self, pose, replanned: bool = False) -> NavCommand:
+        """Back up one tick; when done, or when the space behind fills, plan again from the next scan."""
+        if self._last_recovery_xy is not None:
+            self._recovery_left -= float(np.hypot(*(np.asarray(pose[:2]) - self._last_recovery_xy)))
+        self._last_recovery_xy = np.asarray(pose[:2], dtype=np.float64)
+        if self._recovery_left <= 0.0 or not self.rear_clear():
+            self._recovery_left = 0.0
+            self._last_recovery_xy = None
+            self.plan = None  # replan at the next scan
+            self.tracker.reset()
+            return NavCommand(0.0, 0.0, "no_scan", replanned)
+        return NavCommand(-self.config.recovery.speed_mps, self._recovery_turn, None, replanned, self.plan, True)

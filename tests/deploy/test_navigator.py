@@ -70,8 +70,11 @@ def test_scan_and_goal_reach_the_planner_in_the_planning_frame():
 
 
 def test_blocked_and_safety_stop_and_silent_lidar():
+    from deploy.navigator import RecoveryConfig
+
     spec = GridSpec()
-    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(5.0, 0.0))
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(5.0, 0.0),
+                    config=NavigatorConfig(recovery=RecoveryConfig(enabled=False)))
     wall = spec.cell_centers()[:, 1]
     cmd = nav.update((0, 0, 0), DT, wall)
     assert (cmd.speed, cmd.steer, cmd.stop_reason) == (0.0, 0.0, "blocked")
@@ -92,3 +95,60 @@ def test_no_scan_yet_means_no_motion():
     assert nav.update((0, 0, 0), DT, None).stop_reason == "no_scan"
     with pytest.raises(ValueError):
         NavigatorConfig(replan_fraction=0)
+
+
+def blocked_scan():
+    """Ring 1 blocked across the whole field of view: none of the 625 paths is free."""
+    return GridSpec().cell_centers()[:, 1]
+
+
+def test_recovery_backs_up_turning_toward_the_goal_then_replans():
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0))
+    pose = (0.0, 0.0, 0.0)
+    cmd = nav.update(pose, DT, blocked_scan())
+    assert cmd.recovering and cmd.speed < 0 and cmd.stop_reason is None
+    assert cmd.steer < 0  # reversing with the wheels turned right swings the nose left, toward the goal
+    backed, ticks = 0.0, 0
+    while cmd.recovering:
+        new = step(pose, cmd.speed, cmd.steer)
+        backed += math.hypot(new[0] - pose[0], new[1] - pose[1])
+        pose = new
+        world_scan = world_to_frame(path_to_world(blocked_scan(), (0, 0, 0)), pose)  # the static wall
+        cmd = nav.update(pose, DT, world_scan if ticks % 5 == 0 else None)
+        ticks += 1
+    assert nav.recoveries == 1 and nav.replans == 1  # no replanning while backing up
+    assert 0.4 <= backed <= 0.4 + 0.15 * DT + 1e-9
+    assert pose[0] < -0.3 and pose[2] > 0.3  # backed up and turned left
+    assert cmd.speed == 0.0 and nav.plan is None  # waits for the next scan to plan again
+    cmd = nav.update(pose, DT, world_to_frame(path_to_world(blocked_scan(), (0, 0, 0)), pose))
+    assert cmd.replanned
+
+
+def test_no_recovery_when_something_is_behind():
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0))
+    scan = np.vstack([blocked_scan(), [[-0.2, 0.0]]])  # a point just behind the car's back
+    cmd = nav.update((0, 0, 0), DT, scan)
+    assert cmd.stop_reason == "blocked" and cmd.speed == 0.0 and not cmd.recovering
+    assert nav.recoveries == 0
+
+
+def test_recovery_gives_up_after_max_attempts():
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0))
+    pose = (0.0, 0.0, 0.0)
+    for _ in range(2000):  # a wall that follows the car: the same scan wherever it is
+        cmd = nav.update(pose, DT, blocked_scan())
+        pose = step(pose, cmd.speed, cmd.steer)
+    assert nav.recoveries == nav.config.recovery.max_attempts
+    assert cmd.stop_reason == "blocked" and cmd.speed == 0.0
+
+
+def test_recovery_for_yaw_rate_robot_and_disabled():
+    from deploy.navigator import RecoveryConfig
+
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0),
+                    config=NavigatorConfig(steering="yaw_rate"))
+    cmd = nav.update((0, 0, 0), DT, blocked_scan())
+    assert cmd.recovering and cmd.steer > 0  # a yaw rate toward the goal's side
+    off = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0),
+                    config=NavigatorConfig(recovery=RecoveryConfig(enabled=False)))
+    assert off.update((0, 0, 0), DT, blocked_scan()).stop_reason == "blocked"
