@@ -33,7 +33,7 @@ from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
-from deploy.navigator import STOP_REASONS, Navigator, NavigatorConfig
+from deploy.navigator import STOP_REASONS, Navigator, NavigatorConfig, RecoveryConfig
 from deploy.planner import SOURCES, Planner, PlannerConfig
 from deploy.tracker import (
     DiffDrivePIDTracker,
@@ -114,6 +114,7 @@ class RunResult:
     part_times_s: Dict[str, float] = field(default_factory=dict)  # wall time per part of the loop (bench)
     stop_ticks: Dict[str, int] = field(default_factory=dict)  # control ticks per Navigator stop reason
     last_source: Optional[str] = None  # the Algorithm-1 source of the last plan (why a run ended)
+    recoveries: int = 0  # times the navigator backed up after a stop with no free path
 
     @property
     def reached(self) -> bool:
@@ -138,7 +139,7 @@ class RunResult:
             "goal": list(self.world_data.goal), "goal_tolerance": self.world_data.goal_tolerance,
             "final_distance_m": _round(self.final_distance_m),
             "safety_stops": self.safety_stops, "blocked": self.blocked, "sources": dict(self.sources),
-            "stop_ticks": dict(self.stop_ticks), "last_source": self.last_source,
+            "stop_ticks": dict(self.stop_ticks), "last_source": self.last_source, "recoveries": self.recoveries,
             "wall_time_s": _round(self.wall_time_s, 3),
         }
 
@@ -225,9 +226,12 @@ def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Option
     twin_cfg = TwinConfig(vehicle=vehicle, lidar=config.lidar, timing=config.timing, gui=gui)
     with Twin(world, twin_cfg, rng=rng) as twin:
         lidar = twin.lidar.params
+        recovery = RecoveryConfig(rear_x_m=params.body_center_x_m - params.length_m / 2.0,
+                                  half_width_m=params.width_m / 2.0 + 0.03)
         nav = Navigator(planner, trk, world.goal, NavigatorConfig(
             replan_fraction=config.replan_fraction, goal_tolerance_m=world.goal_tolerance,
-            planning_origin_m=(lidar.mount_x_m, lidar.mount_y_m)))
+            planning_origin_m=(lidar.mount_x_m, lidar.mount_y_m),
+            steering="yaw_rate" if vehicle == "diffdrive" else "ackermann", recovery=recovery))
         if gui:
             _gui_camera(twin, world)
         result = _loop(twin, nav, world, config, gui)
@@ -243,7 +247,8 @@ def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Option
         safety_stops=planner.stats.safety_stops, blocked=planner.stats.by_source["blocked"],
         sources={s: int(planner.stats.by_source[s]) for s in SOURCES}, final_distance_m=final_dist,
         trajectory=traj, observed_points=points, planned_paths=paths, world_data=world,
-        part_times_s=parts, stop_ticks=stops, last_source=nav.plan.source if nav.plan is not None else None)
+        part_times_s=parts, stop_ticks=stops, last_source=nav.plan.source if nav.plan is not None else None,
+        recoveries=nav.recoveries)
 
 
 def _gui_camera(twin: Twin, world: World) -> None:
@@ -290,7 +295,9 @@ def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gu
             outcome = "timeout"
             break
         t0 = clock()
-        cmd = nav.update(pose, dt, view, scan.pose if view is not None else None)
+        # the whole scan: the planner bins its own field of view, the recovery looks behind the car
+        cmd = nav.update(pose, dt, scan.points_body if view is not None else None,
+                         scan.pose if view is not None else None)
         parts["navigator"] += clock() - t0
         if cmd.stop_reason is not None:
             stops[cmd.stop_reason] += 1
