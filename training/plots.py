@@ -76,8 +76,13 @@ def plot_actors(probs_fn, out, paths: PathSet = None, grids: np.ndarray = None, 
                 ax.set_title(f"actor {k} (target {k})", fontsize=9)
             if k == 0:
                 ax.set_ylabel(f"grid {i}", fontsize=9)
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=9, frameon=False)
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color="tab:blue", lw=1.6), Line2D([], [], color="tab:red", lw=1.6),
+               Line2D([], [], color="tab:orange", lw=2.2, ls="--"),
+               Line2D([], [], color="tab:green", marker="*", ms=10, ls="none")]
+    labels = ["actor (argmax path)", "actor, colliding", "exact optimum", "target"]
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=9, frameon=False)
     fig.suptitle(title or "argmax paths (blue; red if colliding), exact optimum (orange), occupied cells (grey)",
                  fontsize=10)
     fig.tight_layout(rect=(0, 0.04, 1, 0.96))
