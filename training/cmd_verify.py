@@ -66,6 +66,7 @@ def run(args) -> int:
     spec = GridSpec(float(grid["fov_deg"]), float(grid["range_m"]))
     runtime = load_actors(args.models, spec)  # also checks that the manifest's grid is the checkpoints' grid
     reference = parity.torch_probs(actors)
+    reference64 = parity.torch_probs(actors, double=True)
     try:
         sets = parity.dataset_sets(args.dataset or DEFAULT_DATASETS, args.samples, args.seed)
     except ValueError as exc:
@@ -75,11 +76,14 @@ def run(args) -> int:
               "merged_source": runtime.merged_source, "sets": []}
     logged = 0
     for name, grids in sets:
-        fig = parity.compare_set(name, grids, reference, runtime, spec, args.planner_samples, args.tie_tol)
+        fig = parity.compare_set(name, grids, reference, runtime, spec, args.planner_samples, args.tie_tol,
+                                 reference64)
         for graph, g in fig.graphs.items():
-            log.info("%-12s %6d grids, %-6s: max |probs diff| %.2e, argmax mismatches %d grids (+%d ties), "
-                     "path mismatches %d", name, fig.grids, graph, g.max_abs_diff, g.argmax_mismatch_grids,
-                     g.tie_grids, g.path_mismatch_grids)
+            log.info("%-12s %6d grids, %-6s: max |probs diff| %.2e (vs float64 %.2e), argmax mismatches %d grids "
+                     "(+%d ties), path mismatches %d", name, fig.grids, graph, g.max_abs_diff, g.max_abs_diff_float64,
+                     g.argmax_mismatch_grids, g.tie_grids, g.path_mismatch_grids)
+        log.info("%-12s torch float32 vs float64: %.2e (the float32 floor of any parity figure)", name,
+                 fig.torch_float32_error)
         log.info("%-12s planner: %d plans, %d mismatches (+%d ties); closest torch call: margin %.2e, "
                  "%d exactly tied columns; %.1f s", name, fig.planner_plans, fig.planner_mismatches,
                  fig.planner_tie_plans, fig.min_torch_margin, fig.torch_ties, fig.seconds)

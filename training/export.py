@@ -8,8 +8,9 @@
    shape inference), opset 13, IR version 7, single file, input `grid` [N,1,5,5] and output
    `probs` [N,5,5] with a dynamic batch dimension;
 4. build the merged graph of all five from the weights read back from those files, write and check it;
-5. run torch and onnxruntime on the load-time check grids plus 1,000 random ones (a quick parity
-   check; `smartbsp verify` is the full one) and fail if they differ by more than 1e-5;
+5. run torch and onnxruntime on the load-time check grids plus 1,000 random ones, a quick check that
+   catches a wrong graph (which differs by 1e-2 or more): fail above 1e-4. `smartbsp verify` is the
+   full parity check, at 1e-5;
 6. write manifest.json last, so a folder with a manifest is always complete.
 """
 import hashlib
@@ -34,7 +35,7 @@ log = logging.getLogger("smartbsp.export")
 FORMAT = "smartbsp.models/1"
 MANIFEST = "manifest.json"
 MERGED = "merged.onnx"
-QUICK_TOL = 1e-5
+QUICK_TOL = 1e-4  # a wrong graph, not float32 rounding (verify judges 1e-5)
 QUICK_SAMPLES = 1000
 
 

@@ -96,70 +96,45 @@ def actor_model(weights: dict, name: str = "smartbsp_actor") -> onnx.ModelProto:
     return _model(helper.make_graph(nodes, name, [grid], [probs], initializer=inits))
 
 
-def conv_as_matrix(weight: np.ndarray) -> np.ndarray:
-    """A 3x3 zero-padded convolution on a 5x5 grid as a matrix on the flattened grid.
-
-    For h [C_in, 5, 5], `conv(pad(h, 0)).reshape(-1) == h.reshape(-1) @ A` with A [C_in*25, C_out*25]
-    holding copies of the weights (and zeros): no arithmetic.
-    """
-    c_out, c_in = weight.shape[:2]
-    a = np.zeros((c_in, SECTORS, RINGS, c_out, SECTORS, RINGS), dtype=np.float32)
-    for i in range(SECTORS):
-        for j in range(RINGS):
-            for dy in range(3):
-                for dx in range(3):
-                    ii, jj = i + dy - 1, j + dx - 1
-                    if 0 <= ii < SECTORS and 0 <= jj < RINGS:
-                        a[:, ii, jj, :, i, j] = weight[:, :, dy, dx].T
-    return a.reshape(c_in * SECTORS * RINGS, c_out * SECTORS * RINGS)
-
-
 def merged_model(weights: Sequence[dict], name: str = "smartbsp_actors") -> onnx.ModelProto:
     """All actors as one graph: grid [N,1,5,5] -> probs [N, K actors, 5 rows, 5 columns].
 
-    Each actor's two convolutions on the fixed 5x5 grid are affine maps, written here as their
-    exact matrices (`conv_as_matrix`) and offsets: one Gemm [25 -> K*C*25] computes every actor's
-    hidden layer, one batched MatMul [K, C*25 -> 25] every actor's logits. Per actor this is the same
-    function as its own file up to float32 summation order (about 1e-7); under onnxruntime it costs
-    one actor file's time for all K (no NCHWc reorders, 11 nodes), for one grid and for 2^16.
-    (A convolution form, one Conv with K*C channels and a block-diagonal one, was 20-40% slower for
-    one grid and 3x slower for 2^16.) Rows that see the same inputs tie in exact arithmetic; in
-    float32 neither torch's convolution nor onnxruntime's (nor this form) gives every position
-    bit-identical arithmetic, so such ties come out as one-ulp near-ties on either side, which is why
-    parity reports argmax differences within a margin of 1e-6 as ties (training/parity.py).
+    Conv(1 -> K*C, zero pads) + offsets -> Relu -> Conv(K*C -> K, zero pads, block-diagonal weights:
+    actor k sees only its own C channels) + offsets [-> Relu] -> Softmax over the rows (axis 2).
+    The zeros of the block-diagonal weights add exact zeros, so each actor computes what its own
+    file computes, with the same convolution kernels: under onnxruntime the merged graph agrees with
+    the files to float32 rounding (about 1e-7 for a 20-channel actor), in one call. A dense-matrix
+    form (Gemm + batched MatMul on the flattened grid) was measured too: 15% faster for 20 channels
+    but 2x slower for 64, and 2-3x less accurate for the trained 64-channel actors (logits up to
+    180), so the convolution form is the one exported.
     """
     variants = {w["variant"] for w in weights}
     if len(variants) != 1:
         raise ValueError(f"actors of different variants cannot be merged: {sorted(variants)}")
     final_relu = variants.pop() == "paper"
     k = len(weights)
-    cells = SECTORS * RINGS
-    hidden = weights[0]["w1"].shape[0] * cells
+    channels = weights[0]["w1"].shape[0]
+    w2 = np.zeros((k, k * channels, 3, 3), dtype=np.float32)
+    for i, w in enumerate(weights):
+        w2[i, i * channels:(i + 1) * channels] = w["w2"][0]
     nodes = [
-        helper.make_node("Reshape", [INPUT_NAME, "flat_shape"], ["grid_flat"], name="flatten"),
-        helper.make_node("Gemm", ["grid_flat", "layer1.matrix", "layer1.offset"], ["layer1"], name="layer1"),
-        helper.make_node("Relu", ["layer1"], ["hidden"], name="relu1"),
-        helper.make_node("Reshape", ["hidden", "hidden_shape"], ["hidden_by_actor"], name="split_actors"),
-        helper.make_node("Transpose", ["hidden_by_actor"], ["hidden_actor_major"], perm=[1, 0, 2], name="actor_major"),
-        helper.make_node("MatMul", ["hidden_actor_major", "layer2.matrix"], ["layer2"], name="layer2"),
-        helper.make_node("Add", ["layer2", "layer2.offset"], ["layer2_offset" if final_relu else "logits"],
-                         name="layer2_offset"),
+        helper.make_node("Conv", [INPUT_NAME, "conv1.weight"], ["conv1"], kernel_shape=[3, 3], pads=[1, 1, 1, 1],
+                         name="conv1"),
+        helper.make_node("Add", ["conv1", "conv1.offset"], ["conv1_offset"], name="conv1_offset"),
+        helper.make_node("Relu", ["conv1_offset"], ["hidden"], name="relu1"),
+        helper.make_node("Conv", ["hidden", "conv2.weight"], ["conv2"], kernel_shape=[3, 3], pads=[1, 1, 1, 1],
+                         name="conv2"),
+        helper.make_node("Add", ["conv2", "conv2.offset"], ["conv2_offset" if final_relu else "logits"],
+                         name="conv2_offset"),
     ]
     if final_relu:
-        nodes.append(helper.make_node("Relu", ["layer2_offset"], ["logits"], name="relu2"))
-    nodes += [
-        helper.make_node("Transpose", ["logits"], ["logits_batch_major"], perm=[1, 0, 2], name="batch_major"),
-        helper.make_node("Reshape", ["logits_batch_major", "out_shape"], ["logits_grid"], name="unflatten"),
-        helper.make_node("Softmax", ["logits_grid"], [OUTPUT_NAME], axis=2, name="softmax_rows"),
-    ]
+        nodes.append(helper.make_node("Relu", ["conv2_offset"], ["logits"], name="relu2"))
+    nodes.append(helper.make_node("Softmax", ["logits"], [OUTPUT_NAME], axis=2, name="softmax_rows"))
     inits = [
-        numpy_helper.from_array(np.array([-1, cells], dtype=np.int64), "flat_shape"),
-        numpy_helper.from_array(np.concatenate([conv_as_matrix(w["w1"]) for w in weights], axis=1), "layer1.matrix"),
-        numpy_helper.from_array(np.concatenate([w["o1"].reshape(-1) for w in weights]), "layer1.offset"),
-        numpy_helper.from_array(np.array([-1, k, hidden], dtype=np.int64), "hidden_shape"),
-        numpy_helper.from_array(np.stack([conv_as_matrix(w["w2"]) for w in weights]), "layer2.matrix"),
-        numpy_helper.from_array(np.stack([w["o2"].reshape(1, cells) for w in weights]), "layer2.offset"),
-        numpy_helper.from_array(np.array([-1, k, SECTORS, RINGS], dtype=np.int64), "out_shape"),
+        numpy_helper.from_array(np.concatenate([w["w1"] for w in weights], axis=0), "conv1.weight"),
+        numpy_helper.from_array(np.concatenate([w["o1"] for w in weights], axis=0), "conv1.offset"),
+        numpy_helper.from_array(w2, "conv2.weight"),
+        numpy_helper.from_array(np.concatenate([w["o2"] for w in weights], axis=0), "conv2.offset"),
     ]
     grid, probs = _io([k, SECTORS, RINGS])
     return _model(helper.make_graph(nodes, name, [grid], [probs], initializer=inits))

@@ -19,6 +19,7 @@ parity; every other disagreement does. A plan that differs only because of ties 
 `exhaustive` does the first two over all 2^25 binary grids, in batches, against the merged graph.
 """
 import copy
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
@@ -58,13 +59,17 @@ def grid_text(grid: np.ndarray) -> str:
     return "/".join("".join("." if v > 0.5 else "#" for v in row) for row in np.asarray(grid).reshape(SECTORS, RINGS))
 
 
-def torch_probs(actors, batch: int = 1 << 14, channels_last: bool = False) -> Callable[[np.ndarray], np.ndarray]:
+def torch_probs(actors, batch: int = 1 << 14, channels_last: bool = False, double: bool = False
+                ) -> Callable[[np.ndarray], np.ndarray]:
     """probs_fn(grids [N,5,5]) -> [N, 5 actors, 5, 5] from the PyTorch actors' own forward, in batches.
 
     `channels_last` runs the same modules with channels-last tensors, which torch's CPU convolution
     runs about twice as fast on these 5x5 grids (the results differ from the default layout by
-    about 1e-7); the exhaustive check uses it.
+    about 1e-7); the exhaustive check uses it. `double` runs float64 copies of the modules: the exact
+    function to float32's eyes, against which both float32 implementations' own errors show.
     """
+    if double:
+        actors = [copy.deepcopy(a).double() for a in actors]
     if channels_last:
         actors = [copy.deepcopy(a).to(memory_format=torch.channels_last) for a in actors]
 
@@ -72,11 +77,15 @@ def torch_probs(actors, batch: int = 1 << 14, channels_last: bool = False) -> Ca
         x = torch.from_numpy(np.ascontiguousarray(grids, dtype=np.float32).reshape(-1, 1, SECTORS, RINGS))
         if channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
+        if double:
+            x = x.double()
         out = []
         with torch.inference_mode():
             for start in range(0, x.shape[0], batch):
                 part = x[start:start + batch]
                 out.append(torch.stack([a(part) for a in actors], dim=1).numpy())
+        if double:
+            return np.concatenate(out).astype(np.float64) if out else np.zeros((0, len(actors), SECTORS, RINGS))
         return np.concatenate(out) if out else np.zeros((0, len(actors), SECTORS, RINGS), np.float32)
 
     return probs
@@ -107,6 +116,7 @@ class GraphFigures:
     argmax_mismatch_grids: int  # grids with an argmax difference that is not a tie
     path_mismatch_grids: int  # grids whose argmax path index (choice_index) of an actor differs, ties aside
     tie_grids: int = 0  # grids whose only argmax differences are ties
+    max_abs_diff_float64: float = float("nan")  # against torch in float64: this graph's own float32 error
 
     def ok(self, tol: float) -> bool:
         return self.max_abs_diff <= tol and self.argmax_mismatch_grids == 0 and self.path_mismatch_grids == 0
@@ -122,6 +132,7 @@ class SetFigures:
     planner_plans: int = 0
     planner_mismatches: int = 0
     planner_tie_plans: int = 0  # plans that differ only because of argmax ties
+    torch_float32_error: float = float("nan")  # torch float32 against torch float64: the floor of any parity
     disagreements: Tuple[Disagreement, ...] = ()
     seconds: float = 0.0
 
@@ -217,20 +228,26 @@ def planner_parity(grids: np.ndarray, ref: np.ndarray, runtime, spec: GridSpec, 
 
 
 def compare_set(name: str, grids: np.ndarray, reference: Callable, runtime, spec: GridSpec,
-                planner_samples: Optional[int] = None, tie_tol: float = TIE_TOL) -> SetFigures:
-    """All figures for one grid set; `runtime` is a deploy.actors.OnnxActors."""
+                planner_samples: Optional[int] = None, tie_tol: float = TIE_TOL,
+                reference64: Optional[Callable] = None) -> SetFigures:
+    """All figures for one grid set; `runtime` is a deploy.actors.OnnxActors; `reference64` (optional)
+    the float64 torch actors."""
     t0 = time.perf_counter()
     ref = reference(grids)
+    ref64 = reference64(grids) if reference64 is not None and len(grids) else None
     figures, found = {}, []
     for graph, got in (("files", runtime.probs_per_file(grids)), ("merged", runtime.probs(grids))):
         figures[graph], d = graph_figures(grids, ref, got, graph, tie_tol=tie_tol)
+        if ref64 is not None:
+            figures[graph] = dataclasses.replace(figures[graph], max_abs_diff_float64=float(np.abs(got - ref64).max()))
         found += d
     margin = top2_margin(ref)
     n_plan = len(grids) if planner_samples is None else min(planner_samples, len(grids))
     plans, mismatches, ties, behind = (planner_parity(grids[:n_plan], ref[:n_plan], runtime, spec, tie_tol)
                                        if n_plan else (0, 0, 0, []))
+    floor = float(np.abs(ref - ref64).max()) if ref64 is not None else float("nan")
     return SetFigures(name, len(grids), figures, float(margin.min()) if margin.size else float("nan"),
-                      int((margin == 0).sum()), plans, mismatches, ties, tuple(found + behind),
+                      int((margin == 0).sum()), plans, mismatches, ties, floor, tuple(found + behind),
                       time.perf_counter() - t0)
 
 

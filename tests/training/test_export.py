@@ -101,7 +101,7 @@ def test_helper_graph_equals_torch_actor(variant):
     np.testing.assert_allclose(got, want, atol=1e-6, rtol=0)
 
 
-def test_border_offset_and_matrix_are_the_padded_convolution():
+def test_border_offset_is_the_padding():
     rng = np.random.default_rng(2)
     w, b = rng.normal(size=(3, 4, 3, 3)).astype(np.float32), rng.normal(size=3).astype(np.float32)
     h = rng.normal(size=(6, 4, 5, 5)).astype(np.float32)
@@ -110,8 +110,6 @@ def test_border_offset_and_matrix_are_the_padded_convolution():
     offset = onnx_graph.border_offset(w, b)
     got = torch.nn.functional.conv2d(torch.from_numpy(h), torch.from_numpy(w), padding=1).numpy() + offset
     np.testing.assert_allclose(got, want, atol=1e-5, rtol=0)
-    flat = h.reshape(6, -1) @ onnx_graph.conv_as_matrix(w) + offset.reshape(-1)
-    np.testing.assert_allclose(flat, want.reshape(6, -1), atol=1e-5, rtol=0)
 
 
 def test_no_pad_nodes_for_tensorrt(exported):
@@ -119,7 +117,7 @@ def test_no_pad_nodes_for_tensorrt(exported):
     _, _, models = exported
     for name in [f"actor_{k}.onnx" for k in range(5)] + ["merged.onnx"]:
         ops = {n.op_type for n in onnx.load(str(models / name)).graph.node}
-        assert "Pad" not in ops and ops <= {"Conv", "Add", "Relu", "Reshape", "Softmax", "Gemm", "Transpose", "MatMul"}
+        assert "Pad" not in ops and ops <= {"Conv", "Add", "Relu", "Reshape", "Softmax"}
 
 
 @pytest.mark.parametrize("variant", ["paper", "linear"])
