@@ -23,11 +23,19 @@ from twin.world import Box, WorldGeometry, footprint, load_world, world_from_dic
 pytest.importorskip("pybullet")
 
 
-def default_planner():
-    """smartbsp with the shipped models once they exist, the exact planner until then."""
+def default_planner(world):
+    """smartbsp with the shipped models when they exist and were trained for this world's grid
+    (deploy.actors refuses others: the car tests' 120/180 deg, 0.8 m sensors), else exact."""
     from deploy.actors import DEFAULT_MODELS
+    from twin.closed_loop import planner_spec
 
-    return "smartbsp" if (DEFAULT_MODELS / "manifest.json").exists() else "exact"
+    manifest = DEFAULT_MODELS / "manifest.json"
+    if not manifest.exists():
+        return "exact"
+    grid = json.loads(manifest.read_text())["grid"]
+    spec = planner_spec(world)
+    same = math.isclose(grid["fov_deg"], spec.fov_deg) and math.isclose(grid["range_m"], spec.range_m)
+    return "smartbsp" if same else "exact"
 
 
 # -- one of each generator (docs/twin.md: the other shipped seeds run in the sweep, not in CI) ---------
@@ -37,8 +45,8 @@ SHIPPED = [("car_test2", 0), ("scenario1", 0), ("scenario2", 0)]
 
 @pytest.fixture(scope="session")
 def shipped_runs():
-    return {(name, seed): run_closed_loop(load_world(shipped_world_path(name, seed)), default_planner())
-            for name, seed in SHIPPED}
+    worlds = {key: load_world(shipped_world_path(*key)) for key in SHIPPED}
+    return {key: run_closed_loop(w, default_planner(w)) for key, w in worlds.items()}
 
 
 @pytest.mark.parametrize("name,seed", SHIPPED)
@@ -53,7 +61,8 @@ def test_shipped_world_is_reached_without_collision(shipped_runs, name, seed):
 @pytest.fixture(scope="session")
 def cli_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "ct1"
-    status = main(["twin", "run", shipped_world_path("car_test1", 0), "--planner", default_planner(),
+    path = shipped_world_path("car_test1", 0)
+    status = main(["twin", "run", path, "--planner", default_planner(load_world(path)),
                    "--out", str(out)])
     return status, out
 
