@@ -1,7 +1,8 @@
 """Algorithm 1 of the paper on the vehicle: scan in, planned B-spline path out.
 
 From the points of a scan and the goal, both in the planning frame (body frame, x forward, y
-left, centred on the LiDAR), build the grid. If nothing is observed, head straight for the goal.
+left, centred on the LiDAR), build the grid. If nothing is observed (no point in the field of view
+within range, the inner radius included), head straight for the goal.
 Otherwise take the actor whose normalized target is nearest the goal direction and its argmax
 path; if that path collides, switch to the fallback target: the actor path with the least
 curvature-plus-collision cost among the five. Beyond the paper: when all five collide, fall back
@@ -111,20 +112,30 @@ class Planner:
             inside = (x >= 0.0) & (x <= self.config.stop_length) & (np.abs(y) <= self.config.stop_zone_half_width_m)
         return bool(inside.any())
 
+    def observes(self, points: np.ndarray) -> bool:
+        """Whether any point lies in the field of view within range, the inner radius included: a
+        point too close for the grid still rules out the blind straight path to the goal."""
+        x, y = points[:, 0], points[:, 1]
+        with np.errstate(invalid="ignore"):
+            seen = (x * x + y * y <= self.config.spec.range_m ** 2) & (
+                np.abs(np.arctan2(y, x)) <= self.config.spec.half_fov_rad)
+        return bool(seen.any())
+
     def plan(self, points_body, goal_body) -> Plan:
         """Plan one cycle from scan points [N, 2] and the goal (x, y), both in the planning frame."""
         points = np.asarray(points_body, dtype=np.float64).reshape(-1, 2)
         grid = bin_points(points, self.config.spec)
         safety_stop = self.in_stop_zone(points)
-        plan = self._plan_grid(grid, goal_body, safety_stop)
+        if not self.observes(points):
+            plan = self._direct(goal_body, grid, safety_stop)
+        else:
+            plan = self._plan_grid(grid, goal_body, safety_stop)
         self.stats.cycles += 1
         self.stats.safety_stops += int(safety_stop)
         self.stats.by_source[plan.source] += 1
         return plan
 
     def _plan_grid(self, grid, goal_body, safety_stop) -> Plan:
-        if grid.min() > 0.5:
-            return self._direct(goal_body, grid, safety_stop)
         nearest = self.nearest_actor(goal_body)
         occupied = grid.reshape(SECTORS * RINGS) < 0.5
         if self.actors is not None:

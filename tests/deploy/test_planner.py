@@ -108,3 +108,11 @@ def test_grid_geometry_follows_the_sensor():
     plan = planner.plan(np.array([[0.5, 0.0]]), (3.0, 0.0))
     assert plan.grid[2, 2] == 0 and plan.source != "actor"
     assert np.hypot(*plan.path[-1]) == pytest.approx(0.8 * 5.5 / 6)
+
+
+def test_a_point_too_close_for_the_grid_rules_out_the_direct_path(planner):
+    near = np.array([[0.3, -0.25]])  # inside the inner radius, beside the stop zone: not binned
+    plan = planner.plan(near, (1.0, -1.0))
+    assert (plan.grid == 1).all() and not plan.safety_stop
+    assert plan.source == "actor" and plan.path[1, 1] == pytest.approx(0.0, abs=0.02)  # starts straight ahead
+    assert planner.plan(np.array([[-0.3, -0.25]]), (1.0, -1.0)).source == "direct"  # behind: not observed
