@@ -1,0 +1,76 @@
+"""The on-vehicle runtime (smartbsp/ and deploy/) imports neither torch nor scipy nor onnx, and runs
+on the Jetson's oldest stack: Python 3.8, numpy 1.19, onnxruntime 1.10 (.ci/run builds that venv
+from docker/requirements-jetson.txt and names it in SMARTBSP_PY38_PYTHON)."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SMOKE = r'''
+import json, math, sys
+import numpy as np
+import onnxruntime
+from deploy.actors import DEFAULT_MODELS, load_actors
+from deploy.bridge.jetracer_protocol import FrameDecoder, encode_velocity
+from deploy.drive import drive
+from deploy.lidar.protocol import SampleDecoder, encode_sample
+from deploy.navigator import Navigator
+from deploy.planner import Planner
+from deploy.tracker import PurePursuitTracker
+from smartbsp.datasets import make_grids
+from smartbsp.grid import GridSpec, scan_to_points
+
+actors = load_actors(DEFAULT_MODELS, GridSpec())
+probs = actors.probs(make_grids("mixed", 64, 0))
+planner = Planner(actors)
+ranges = np.full(360, np.nan)
+ranges[175:185] = 1.3  # an obstacle straight ahead
+points = scan_to_points(ranges, -math.pi, 2 * math.pi / 360)
+plan = planner.plan(points, (5.0, 0.0))
+nav = Navigator(planner, PurePursuitTracker(), (5.0, 0.0))
+cmd = nav.update((0.0, 0.0, 0.0), 0.02, points)
+frames = FrameDecoder().feed(b"\x00garbage" + encode_velocity(0.3, 0.0, 0.5))
+samples = SampleDecoder().feed(b"".join(encode_sample(i == 0, 40, i, 1000.0) for i in range(8)))
+print(json.dumps({
+    "python": list(sys.version_info[:2]), "numpy": np.__version__, "onnxruntime": onnxruntime.__version__,
+    "heavy": sorted({"torch", "scipy", "onnx", "pybullet", "matplotlib"} & set(sys.modules)),
+    "probs": probs.tolist(), "source": plan.source, "ok": plan.ok, "speed": cmd.speed,
+    "frames": len(frames), "samples": len(samples),
+}))
+'''
+
+
+def run_smoke(python):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    res = subprocess.run([python, "-c", SMOKE], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="module")
+def here():
+    return run_smoke(sys.executable)
+
+
+def test_runtime_imports_no_torch_scipy_or_onnx(here):
+    assert here["heavy"] == []
+    assert here["ok"] and here["source"] in ("actor", "fallback_target") and here["speed"] > 0
+    assert here["frames"] == 1 and here["samples"] == 8
+
+
+@pytest.mark.skipif(not os.environ.get("SMARTBSP_PY38_PYTHON"),
+                    reason="set SMARTBSP_PY38_PYTHON to a Python 3.8 venv with docker/requirements-jetson.txt "
+                           "(.ci/run does)")
+def test_runtime_on_the_jetson_stack(here):
+    old = run_smoke(os.environ["SMARTBSP_PY38_PYTHON"])
+    assert old["python"] == [3, 8] and old["numpy"].startswith("1.19") and old["onnxruntime"].startswith("1.10")
+    assert old["heavy"] == []
+    np.testing.assert_allclose(old["probs"], here["probs"], atol=1e-6)  # same models, same numbers
+    assert (old["source"], old["ok"], old["speed"], old["frames"], old["samples"]) == (
+        here["source"], here["ok"], here["speed"], here["frames"], here["samples"])
