@@ -35,8 +35,9 @@ def add_arguments(parser):
     parser.add_argument("--planner-samples", type=int, default=None, metavar="N",
                         help="grids per set run through the planner (default: all)")
     parser.add_argument("--tol", type=float, default=1e-5, help="max abs difference of probs (default 1e-5)")
-    parser.add_argument("--tie-tol", type=float, default=1e-6,
-                        help="argmax differences within this probability margin on both sides are ties (default 1e-6)")
+    parser.add_argument("--tie-tol", type=float, default=None,
+                        help="argmax differences within this probability margin on both sides are ties "
+                        "(default: --tol)")
     parser.add_argument("--exhaustive", action="store_true", help="also all 2^25 binary grids (minutes)")
     parser.add_argument("--batch", type=int, default=1 << 16, help="grids per batch for --exhaustive (default 2^16)")
     parser.add_argument("--limit", type=int, default=None, help=argparse.SUPPRESS)  # first N binary grids (tests)
@@ -57,6 +58,8 @@ def run(args) -> int:
 
     if args.samples < 0 or (args.planner_samples is not None and args.planner_samples < 0):
         raise InputError("--samples and --planner-samples must be >= 0")
+    if args.tie_tol is None:
+        args.tie_tol = args.tol
     if args.batch < 1:
         raise InputError(f"--batch must be >= 1, got {args.batch}")
     from deploy.actors import load_actors

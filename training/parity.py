@@ -11,10 +11,12 @@ graph the runtime uses), all against PyTorch:
 
 Ties: rows that see the same inputs tie in exact arithmetic, but neither torch's nor onnxruntime's
 float32 convolution gives every position bit-identical arithmetic, so such a tie comes out as two
-probabilities one ulp apart, on either side and in either order. A disagreement whose margins are
-both at most `tie_tol` (default 1e-6, a hundred times the observed one-ulp differences and ten times
-below the probs tolerance) is a tie: it is reported like any other, counted apart, and does not fail
-parity; every other disagreement does. A plan that differs only because of ties counts the same way.
+probabilities a few ulps apart, on either side and in either order; with the trained actors' logits
+of up to 180, one ulp of a logit moves a probability near 0.5 by 4e-6. A disagreement whose margins
+are both at most `tie_tol` (the command's default: the probs tolerance, 1e-5, since rows that agree
+within the tolerance cannot be told apart at it) is a tie: it is reported like any other, counted
+apart, and does not fail parity; every other disagreement does. A plan that differs only because
+of ties counts the same way.
 
 `exhaustive` does the first two over all 2^25 binary grids, in batches, against the merged graph.
 """
@@ -34,7 +36,7 @@ from smartbsp.paths import choice_index, probs_to_choices
 log = logging.getLogger("smartbsp.verify")
 
 TOL = 1e-5
-TIE_TOL = 1e-6
+TIE_TOL = 1e-5
 CELLS = SECTORS * RINGS
 N_BINARY = 1 << CELLS
 ORT_CHUNK = 1 << 12  # onnxruntime runs the merged graph fastest per grid on a few thousand at once
