@@ -2,7 +2,8 @@
 
 From the points of a scan and the goal, both in the planning frame (body frame, x forward, y
 left, centred on the LiDAR), build the grid. If nothing is observed (no point in the field of view
-within range, the inner radius included), head straight for the goal.
+within range, the inner radius included), head straight for the goal, unless that line passes a
+point beside the car.
 Otherwise take the actor whose normalized target is nearest the goal direction and its argmax
 path; if that path collides, switch to the fallback target: the actor path with the least
 curvature-plus-collision cost among the five. Beyond the paper: when all five collide, fall back
@@ -38,6 +39,9 @@ class PlannerConfig:
     stop_zone_length_m: float = -1.0  # ahead of the LiDAR; < 0 means the grid's inner radius
     stop_zone_half_width_m: float = JETRACER.width_m / 2.0 + 0.03
     exact_fallback: bool = True
+    # Points ahead of the LiDAR closer than the inner radius plus this are too near for the grid's
+    # cells to judge: a path that passes within this distance of one collides (<= 0: off).
+    near_clearance_m: float = JETRACER.width_m / 2.0 + 0.03
 
     @property
     def stop_length(self) -> float:
@@ -80,6 +84,10 @@ class Planner:
         self.stats = PlannerStats()
         self._u_basis = bspline.sampling_matrices(config.samples)[1]
         self._sector_angles = config.spec.sector_centers_rad
+        # leading samples of every path that can come within the clearance of a near point
+        reach = config.spec.inner_radius + 2.0 * config.near_clearance_m
+        inside = np.hypot(self.paths.points[..., 0], self.paths.points[..., 1]) <= reach
+        self._near_samples = int(np.argmin(inside, axis=1).max()) if (~inside).any(axis=1).all() else config.samples
 
     def nearest_actor(self, goal_body) -> int:
         """The actor whose normalized target is nearest the goal's direction (clamped to the fov)."""
@@ -121,27 +129,53 @@ class Planner:
                 np.abs(np.arctan2(y, x)) <= self.config.spec.half_fov_rad)
         return bool(seen.any())
 
+    def near_points(self, points: np.ndarray) -> np.ndarray:
+        """Points ahead of the LiDAR within the inner radius plus the clearance: [M, 2]."""
+        c = self.config.near_clearance_m
+        if c <= 0.0:
+            return points[:0]
+        x, y = points[:, 0], points[:, 1]
+        with np.errstate(invalid="ignore"):
+            keep = (x >= 0.0) & (x * x + y * y <= (self.config.spec.inner_radius + c) ** 2)
+        return points[keep]
+
+    def near_collisions(self, near: np.ndarray, index=None) -> np.ndarray:
+        """[len(index)] (default all 625) whether each path passes within the clearance of a near point."""
+        samples = self.paths.points[:, : self._near_samples] if index is None else \
+            self.paths.points[np.asarray(index), : self._near_samples]
+        return self._passes_near(samples, near)
+
+    def _passes_near(self, samples: np.ndarray, near: np.ndarray) -> np.ndarray:
+        """[K] whether any of the samples [K, S, 2] of each path lies within the clearance of a point."""
+        if len(near) == 0:
+            return np.zeros(len(samples), dtype=bool)
+        d2 = ((samples[:, :, None, :] - near[None, None, :, :]) ** 2).sum(axis=-1)
+        return (d2 <= self.config.near_clearance_m ** 2).any(axis=(1, 2))
+
     def plan(self, points_body, goal_body) -> Plan:
         """Plan one cycle from scan points [N, 2] and the goal (x, y), both in the planning frame."""
         points = np.asarray(points_body, dtype=np.float64).reshape(-1, 2)
         grid = bin_points(points, self.config.spec)
         safety_stop = self.in_stop_zone(points)
-        if not self.observes(points):
-            plan = self._direct(goal_body, grid, safety_stop)
-        else:
-            plan = self._plan_grid(grid, goal_body, safety_stop)
+        near = self.near_points(points)
+        plan = self._direct(goal_body, grid, safety_stop) if not self.observes(points) else None
+        if plan is None or self._passes_near(plan.path[None], near)[0]:
+            # something in view, or beside the car where the straight line to the goal would sweep
+            plan = self._plan_grid(grid, goal_body, safety_stop, near)
         self.stats.cycles += 1
         self.stats.safety_stops += int(safety_stop)
         self.stats.by_source[plan.source] += 1
         return plan
 
-    def _plan_grid(self, grid, goal_body, safety_stop) -> Plan:
+    def _plan_grid(self, grid, goal_body, safety_stop, near) -> Plan:
         nearest = self.nearest_actor(goal_body)
         occupied = grid.reshape(SECTORS * RINGS) < 0.5
         if self.actors is not None:
             probs = self.actors.probs(grid[None])[0]  # [5 actors, 5, 5]
             index = choice_index(probs_to_choices(probs))  # [5]
             collides = (self.paths.footprint[index] & occupied).any(axis=1)
+            if len(near):
+                collides |= self.near_collisions(near, index)
             if not collides[nearest]:
                 return self._plan_from("actor", nearest, nearest, index[nearest], False, grid, safety_stop)
             if not collides.all():
@@ -151,6 +185,6 @@ class Planner:
                 return self._plan_from("fallback_target", nearest, k, index[k], False, grid, safety_stop)
             if not self.config.exact_fallback:
                 return self._plan_from("blocked", nearest, nearest, index[nearest], True, grid, safety_stop)
-        best = self.paths.optimal(grid[None], nearest)
+        best = self.paths.optimal(grid[None], nearest, self.near_collisions(near)[None] if len(near) else None)
         source = "blocked" if best.collides[0] else "exact" if self.actors is None else "exact_fallback"
         return self._plan_from(source, nearest, nearest, int(best.index[0]), bool(best.collides[0]), grid, safety_stop)

@@ -111,9 +111,14 @@ class PathSet:
         collides = ((grids < 0.5) & self.footprint[index]).any(axis=1)
         return self.free_cost[target][index] + self.weights.obs * collides, collides
 
-    def optimal(self, grids: np.ndarray, target: int) -> PlanChoice:
-        """The exact planner: the least-cost path of all 625 toward `target` on each grid."""
+    def optimal(self, grids: np.ndarray, target: int, extra_collisions=None) -> PlanChoice:
+        """The exact planner: the least-cost path of all 625 toward `target` on each grid.
+
+        `extra_collisions` [N, 625], optional: paths that collide for another reason (the vehicle
+        runtime's check against points too near for the grid)."""
         collides = self.collisions(grids)
+        if extra_collisions is not None:
+            collides = collides | extra_collisions
         costs = self.free_cost[target][None, :] + self.weights.obs * collides
         index = np.argmin(costs, axis=1)
         rows = np.arange(costs.shape[0])

@@ -116,3 +116,18 @@ def test_a_point_too_close_for_the_grid_rules_out_the_direct_path(planner):
     assert (plan.grid == 1).all() and not plan.safety_stop
     assert plan.source == "actor" and plan.path[1, 1] == pytest.approx(0.0, abs=0.02)  # starts straight ahead
     assert planner.plan(np.array([[-0.3, -0.25]]), (1.0, -1.0)).source == "direct"  # behind: not observed
+
+
+def test_paths_passing_a_point_too_near_for_the_grid_collide():
+    planner = Planner(None)
+    near = planner.near_points(np.array([[0.6, -0.12], [-0.3, 0.0], [2.0, 0.0]]))
+    np.testing.assert_array_equal(near, [[0.6, -0.12]])  # behind the LiDAR and far points are not near
+    hits = planner.near_collisions(near)
+    # brute force over every sample of every path
+    d = np.linalg.norm(planner.paths.points - near[0], axis=-1).min(axis=1)
+    np.testing.assert_array_equal(hits, d <= planner.config.near_clearance_m)
+    assert hits.any() and not hits.all()
+    plan = planner.plan(np.array([[0.6, -0.12]]), (1.0, -2.0))  # the goal is on the point's side
+    assert plan.ok and np.linalg.norm(plan.path - near[0], axis=1).min() > planner.config.near_clearance_m
+    off = Planner(None, PlannerConfig(near_clearance_m=0.0))
+    assert len(off.near_points(np.array([[0.6, -0.12]]))) == 0
