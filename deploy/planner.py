@@ -20,7 +20,7 @@ import numpy as np
 
 from smartbsp import bspline
 from smartbsp.cost import CostWeights
-from smartbsp.grid import RINGS, SECTORS, GridSpec, bin_points
+from smartbsp.grid import RINGS, SECTORS, GridSpec, bin_polar, polar
 from smartbsp.paths import PathSet, choice_index, probs_to_choices
 from smartbsp.vehicle import JETRACER
 
@@ -84,7 +84,8 @@ class Planner:
         self.stats = PlannerStats()
         self._u_basis = bspline.sampling_matrices(config.samples)[1]
         self._sector_angles = config.spec.sector_centers_rad
-        # leading samples of every path that can come within the clearance of a near point
+        # points ahead closer than this are "near"; leading samples of every path that can pass them
+        self._near_radius = config.spec.inner_radius + config.near_clearance_m
         reach = config.spec.inner_radius + 2.0 * config.near_clearance_m
         inside = np.hypot(self.paths.points[..., 0], self.paths.points[..., 1]) <= reach
         self._near_samples = int(np.argmin(inside, axis=1).max()) if (~inside).any(axis=1).all() else config.samples
@@ -114,30 +115,27 @@ class Planner:
         return Plan(source != "blocked", source, nearest, target, self.paths.control_points[index],
                     self.paths.points[index], cost, grid, safety_stop)
 
-    def in_stop_zone(self, points: np.ndarray) -> bool:
+    def plan(self, points_body, goal_body) -> Plan:
+        """Plan one cycle from scan points [N, 2] and the goal (x, y), both in the planning frame."""
+        points = np.asarray(points_body, dtype=np.float64).reshape(-1, 2)
+        r, theta = polar(points)
+        grid = bin_polar(r, theta, self.config.spec)
         x, y = points[:, 0], points[:, 1]
-        with np.errstate(invalid="ignore"):
-            inside = (x >= 0.0) & (x <= self.config.stop_length) & (np.abs(y) <= self.config.stop_zone_half_width_m)
-        return bool(inside.any())
-
-    def observes(self, points: np.ndarray) -> bool:
-        """Whether any point lies in the field of view within range, the inner radius included: a
-        point too close for the grid still rules out the blind straight path to the goal."""
-        x, y = points[:, 0], points[:, 1]
-        with np.errstate(invalid="ignore"):
-            seen = (x * x + y * y <= self.config.spec.range_m ** 2) & (
-                np.abs(np.arctan2(y, x)) <= self.config.spec.half_fov_rad)
-        return bool(seen.any())
-
-    def near_points(self, points: np.ndarray) -> np.ndarray:
-        """Points ahead of the LiDAR within the inner radius plus the clearance: [M, 2]."""
-        c = self.config.near_clearance_m
-        if c <= 0.0:
-            return points[:0]
-        x, y = points[:, 0], points[:, 1]
-        with np.errstate(invalid="ignore"):
-            keep = (x >= 0.0) & (x * x + y * y <= (self.config.spec.inner_radius + c) ** 2)
-        return points[keep]
+        with np.errstate(invalid="ignore"):  # NaN compares False: non-finite points drop out
+            ahead = x >= 0.0
+            # any point in the field of view within range, the inner radius included, is observed
+            observed = bool(((r <= self.config.spec.range_m) & (np.abs(theta) <= self.config.spec.half_fov_rad)).any())
+            safety_stop = bool((ahead & (x <= self.config.stop_length)
+                                & (np.abs(y) <= self.config.stop_zone_half_width_m)).any())
+            near = points[ahead & (r <= self._near_radius)] if self.config.near_clearance_m > 0 else points[:0]
+        plan = None if observed else self._direct(goal_body, grid, safety_stop)
+        if plan is None or self._passes_near(plan.path[None], near)[0]:
+            # something in view, or beside the car where the straight line to the goal would sweep
+            plan = self._plan_grid(grid, goal_body, safety_stop, near)
+        self.stats.cycles += 1
+        self.stats.safety_stops += int(safety_stop)
+        self.stats.by_source[plan.source] += 1
+        return plan
 
     def near_collisions(self, near: np.ndarray, index=None) -> np.ndarray:
         """[len(index)] (default all 625) whether each path passes within the clearance of a near point."""
@@ -151,21 +149,6 @@ class Planner:
             return np.zeros(len(samples), dtype=bool)
         d2 = ((samples[:, :, None, :] - near[None, None, :, :]) ** 2).sum(axis=-1)
         return (d2 <= self.config.near_clearance_m ** 2).any(axis=(1, 2))
-
-    def plan(self, points_body, goal_body) -> Plan:
-        """Plan one cycle from scan points [N, 2] and the goal (x, y), both in the planning frame."""
-        points = np.asarray(points_body, dtype=np.float64).reshape(-1, 2)
-        grid = bin_points(points, self.config.spec)
-        safety_stop = self.in_stop_zone(points)
-        near = self.near_points(points)
-        plan = self._direct(goal_body, grid, safety_stop) if not self.observes(points) else None
-        if plan is None or self._passes_near(plan.path[None], near)[0]:
-            # something in view, or beside the car where the straight line to the goal would sweep
-            plan = self._plan_grid(grid, goal_body, safety_stop, near)
-        self.stats.cycles += 1
-        self.stats.safety_stops += int(safety_stop)
-        self.stats.by_source[plan.source] += 1
-        return plan
 
     def _plan_grid(self, grid, goal_body, safety_stop, near) -> Plan:
         nearest = self.nearest_actor(goal_body)

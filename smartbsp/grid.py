@@ -93,21 +93,25 @@ class GridSpec:
         )
 
 
-def cell_of_points(points: np.ndarray, spec: GridSpec):
-    """(row, column, inside) for body-frame points [N, 2]; `inside` marks the points that bin.
+def polar(points: np.ndarray):
+    """(r, theta) of body-frame points [N, 2]; NaN for non-finite points."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    x, y = pts[:, 0], pts[:, 1]
+    with np.errstate(invalid="ignore"):
+        return np.sqrt(x * x + y * y), np.arctan2(y, x)
+
+
+def cell_of_polar(r: np.ndarray, theta: np.ndarray, spec: GridSpec):
+    """(row, column, inside) for points in polar form; `inside` marks the points that bin.
 
     Points closer than the inner radius, beyond range, outside the field of view or not finite
     are outside (the published code wraps near points into the outer ring; that is not done here).
     Row and column of points outside are meaningless.
     """
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    x, y = pts[:, 0], pts[:, 1]
     w = spec.ring_width
     sw = spec.sector_width_rad
     half = spec.half_fov_rad
     with np.errstate(invalid="ignore"):  # NaN compares False, so non-finite points drop out
-        r = np.sqrt(x * x + y * y)
-        theta = np.arctan2(y, x)
         inside = (r >= w * (1.0 - _BORDER_EPS)) & (r <= spec.range_m * (1.0 + _BORDER_EPS))
         inside &= np.abs(theta) <= half + sw * _BORDER_EPS
         col = np.floor(np.where(inside, r, w) / w + _BORDER_EPS).astype(np.int64) - 1
@@ -117,14 +121,24 @@ def cell_of_points(points: np.ndarray, spec: GridSpec):
     return row, col, inside
 
 
-def bin_points(points: np.ndarray, spec: GridSpec = GridSpec()) -> np.ndarray:
-    """Bin body-frame points [N, 2] into the float32 [5, 5] grid (1 free, 0 occupied)."""
-    row, col, inside = cell_of_points(points, spec)
+def cell_of_points(points: np.ndarray, spec: GridSpec):
+    """(row, column, inside) for body-frame points [N, 2] (see `cell_of_polar`)."""
+    return cell_of_polar(*polar(points), spec)
+
+
+def bin_polar(r: np.ndarray, theta: np.ndarray, spec: GridSpec = GridSpec()) -> np.ndarray:
+    """Bin points in polar form into the float32 [5, 5] grid (1 free, 0 occupied)."""
+    row, col, inside = cell_of_polar(r, theta, spec)
     counts = np.bincount((row * RINGS + col)[inside], minlength=SECTORS * RINGS)
     occupied = (counts >= spec.min_points).reshape(SECTORS, RINGS)
     if spec.shadow:
         occupied = np.logical_or.accumulate(occupied, axis=1)
     return np.where(occupied, 0.0, 1.0).astype(np.float32)
+
+
+def bin_points(points: np.ndarray, spec: GridSpec = GridSpec()) -> np.ndarray:
+    """Bin body-frame points [N, 2] into the float32 [5, 5] grid (1 free, 0 occupied)."""
+    return bin_polar(*polar(points), spec)
 
 
 def scan_to_points(ranges, angle_min: float, angle_increment: float) -> np.ndarray:

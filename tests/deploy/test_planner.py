@@ -120,14 +120,18 @@ def test_a_point_too_close_for_the_grid_rules_out_the_direct_path(planner):
 
 def test_paths_passing_a_point_too_near_for_the_grid_collide():
     planner = Planner(None)
-    near = planner.near_points(np.array([[0.6, -0.12], [-0.3, 0.0], [2.0, 0.0]]))
-    np.testing.assert_array_equal(near, [[0.6, -0.12]])  # behind the LiDAR and far points are not near
+    near = np.array([[0.6, -0.09]])  # inside the near radius, just right of the straight start
     hits = planner.near_collisions(near)
     # brute force over every sample of every path
     d = np.linalg.norm(planner.paths.points - near[0], axis=-1).min(axis=1)
     np.testing.assert_array_equal(hits, d <= planner.config.near_clearance_m)
     assert hits.any() and not hits.all()
-    plan = planner.plan(np.array([[0.6, -0.12]]), (1.0, -2.0))  # the goal is on the point's side
-    assert plan.ok and np.linalg.norm(plan.path - near[0], axis=1).min() > planner.config.near_clearance_m
+    clearance = planner.config.near_clearance_m
+    plan = planner.plan(near, (1.0, -2.0))  # the goal is on the point's side
+    assert plan.ok and np.linalg.norm(plan.path - near[0], axis=1).min() > clearance
     off = Planner(None, PlannerConfig(near_clearance_m=0.0))
-    assert len(off.near_points(np.array([[0.6, -0.12]]))) == 0
+    assert np.linalg.norm(off.plan(near, (1.0, -2.0)).path - near[0], axis=1).min() < clearance
+    # behind the LiDAR or beyond the near radius: not near, so the unchecked optimum comes back
+    for other in ([[-0.3, -0.12]], [[2.0, -2.0]]):
+        np.testing.assert_array_equal(planner.plan(np.array(other), (1.0, -2.0)).path,
+                                      off.plan(np.array(other), (1.0, -2.0)).path)
