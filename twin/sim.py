@@ -10,8 +10,12 @@ A closed loop drives it like this (see twin/closed_loop.py)::
             twin.command(speed, steer)         # (speed, yaw rate) for the diffdrive robot
             if twin.collided(): ...
 """
+import contextlib
+import ctypes
 import logging
 import math
+import os
+import sys
 from dataclasses import dataclass, field
 from typing import List, Optional, Sequence, Tuple, Union
 
@@ -75,6 +79,35 @@ class Scan:
     points_body: np.ndarray  # [N, 2] body frame, returns only
 
 
+@contextlib.contextmanager
+def _c_output_silenced():
+    """PyBullet's C code prints its build time (stderr) and "argv[0]=" (stdout) on import and
+    connect, interleaving with progress bars and logs: send both descriptors to devnull meanwhile.
+    An exception raised inside still reaches the caller, after the descriptors are restored."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        ctypes.CDLL(None).fflush(None)  # C stdio buffers when stdout is a pipe: empty it into devnull
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in saved + [devnull]:
+            os.close(fd)
+
+
+def _open_client(gui: bool):
+    with _c_output_silenced():
+        import pybullet
+        from pybullet_utils.bullet_client import BulletClient
+
+        return BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+
+
 class Twin:
     """A PyBullet twin. Pass `client` (a pybullet_utils BulletClient or anything with the same
     methods) to share one; otherwise the twin opens its own, DIRECT (headless) unless config.gui,
@@ -85,10 +118,7 @@ class Twin:
         self.config = config if config is not None else TwinConfig()
         self._owns_client = client is None
         if client is None:
-            import pybullet
-            from pybullet_utils.bullet_client import BulletClient
-
-            client = BulletClient(connection_mode=pybullet.GUI if self.config.gui else pybullet.DIRECT)
+            client = _open_client(self.config.gui)
         self.client = client
         self.rng = rng
         self.timing = self.config.timing
