@@ -199,7 +199,7 @@ def run(args) -> int:
                measure_pipeline(actors_pipeline("onnxruntime actors only", actors, spec, scans), scans, args.cycles)]
     report(results, "onnxruntime", args.cycles)
     if args.json:
-        from smartbsp.cmd_evaluate import write_json_atomic
+        from smartbsp.files import write_json_atomic
 
         write_json_atomic(args.json, {"machine": machine(), "models": str(actors.folder),
                                       "results": [r.to_dict() for r in results]})

@@ -8,12 +8,10 @@ Examples:
   smartbsp evaluate --planner exact --dataset authors --samples 10000 --seed 1 --json exact.json
   smartbsp evaluate --models deploy/models --dataset mixed --samples 10000 --seed 1
 """
-import json
 import logging
-import os
-import tempfile
 
 from .cli import InputError
+from .files import write_json_atomic
 
 log = logging.getLogger("smartbsp.evaluate")
 
@@ -30,21 +28,6 @@ def add_arguments(parser):
     parser.add_argument("--cost", default="paper", choices=["paper", "authors"], help="cost preset")
     parser.add_argument("--inflation", type=float, default=0.0, help="collision inflation, metres")
     parser.add_argument("--json", metavar="FILE", help="write the results here")
-
-
-def write_json_atomic(path: str, data) -> None:
-    """Write JSON to a temporary file beside `path`, then rename, so a reader never sees half a file."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".json")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(data, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
 
 
 def _planner(args, spec):

@@ -7,14 +7,13 @@ never leaves half a file; loading uses `torch.load(weights_only=True)`.
 """
 import hashlib
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from smartbsp.cli import InputError
+from smartbsp.files import write_bytes_atomic
 from smartbsp.grid import SECTORS
 
 from .networks import Actor
@@ -27,28 +26,12 @@ def sha256_of(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def atomic_write_bytes(path, data: bytes) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-" + path.name)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def atomic_torch_save(obj, path) -> None:
     import io
 
     buf = io.BytesIO()
     torch.save(obj, buf)
-    atomic_write_bytes(path, buf.getvalue())
+    write_bytes_atomic(path, buf.getvalue())
 
 
 def save_actors(folder, actors, meta: dict) -> Path:
@@ -62,7 +45,7 @@ def save_actors(folder, actors, meta: dict) -> Path:
     doc = dict(meta)
     doc.update({"format": FORMAT, "variant": actors[0].variant, "channels": actors[0].channels,
                 "actors": entries})
-    atomic_write_bytes(folder / META, (json.dumps(doc, indent=2) + "\n").encode())
+    write_bytes_atomic(folder / META, (json.dumps(doc, indent=2) + "\n").encode())
     return folder
 
 

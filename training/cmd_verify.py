@@ -118,7 +118,7 @@ def run(args) -> int:
         report["exhaustive"] = dataclasses.asdict(ex)
     report["ok"] = bool(ok)
     if args.json:
-        from smartbsp.cmd_evaluate import write_json_atomic
+        from smartbsp.files import write_json_atomic
 
         write_json_atomic(args.json, report)
         log.info("wrote %s", args.json)

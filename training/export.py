@@ -16,8 +16,6 @@
 import hashlib
 import json
 import logging
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +23,7 @@ import onnx
 import torch
 
 from smartbsp.cli import InputError
+from smartbsp.files import write_bytes_atomic
 from smartbsp.grid import RINGS, SECTORS, GridSpec
 
 from . import onnx_graph
@@ -83,25 +82,9 @@ def check_file(path: Path, out_item_shape) -> onnx.ModelProto:
     return model
 
 
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write to a temporary file beside `path`, then rename; readable by all (package data), less umask."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-" + path.name)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def _write_model(path: Path, model: onnx.ModelProto) -> str:
     data = model.SerializeToString()
-    write_atomic(path, data)
+    write_bytes_atomic(path, data)
     return hashlib.sha256(data).hexdigest()
 
 
@@ -179,5 +162,5 @@ def export(checkpoints, out) -> Path:
                    "actors": [e["source"] for e in entries]},
         "export_check": {"max_abs_diff_torch_onnxruntime": diff, "grids": n_checked},
     }
-    write_atomic(out / MANIFEST, (json.dumps(manifest, indent=2) + "\n").encode())
+    write_bytes_atomic(out / MANIFEST, (json.dumps(manifest, indent=2) + "\n").encode())
     return out

@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from smartbsp.cli import InputError
-from smartbsp.cmd_evaluate import write_json_atomic
+from smartbsp.files import write_json_atomic, write_text_atomic
 from twin.closed_loop import PLANNERS, TRACKERS, ClosedLoopConfig, RunResult, run_closed_loop
 from twin.world import World
 
@@ -253,7 +253,7 @@ def _sweep(args) -> int:
                     "wall_time_s": round(time.perf_counter() - t0, 1)})
     write_json_atomic(os.path.join(args.out, "summary.json"), summary)
     md = summary_markdown(summary)
-    _write_text_atomic(os.path.join(args.out, "summary.md"), md)
+    write_text_atomic(os.path.join(args.out, "summary.md"), md)
     for line in md.splitlines():
         log.info("%s", line)
     return 0
@@ -321,18 +321,3 @@ def summary_markdown(summary: Dict[str, Any]) -> str:
         if fails:
             lines.append("{} failures: {}".format(p, ", ".join(f"{w} ({o})" for w, o in sorted(fails.items()))))
     return "\n".join(lines) + "\n"
-
-
-def _write_text_atomic(path: str, text: str) -> None:
-    import tempfile
-
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".md")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise

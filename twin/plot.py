@@ -2,11 +2,10 @@
 points the planner saw, the planned splines (thin, faded), the driven path, start and goal with the
 goal tolerance, and a title with world, planner, outcome, time and path length. Metres, axes equal."""
 import logging
-import os
-import tempfile
 
 import numpy as np
 
+from smartbsp.files import atomic_path
 from twin.world import Circle
 
 log = logging.getLogger(__name__)
@@ -69,15 +68,6 @@ def plot_run(result, path: str, dpi: int = 130) -> str:
                  color=color if result.outcome != "reached" else "k")
     ax.legend(loc="best", fontsize=7, framealpha=0.85, markerscale=1.0)
     fig.tight_layout()
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".png")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=dpi, format="png")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
