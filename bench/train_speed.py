@@ -65,7 +65,7 @@ def published_style(grids: np.ndarray, target: int, seed: int, batch_size: int =
                 log_probs.append(np.log(column[action]))
             points, curvature, speed = bspline.sample(control_points(np.array(actions), spec), 101)
             row, colm, inside = cell_of_points(points, spec)
-            collides = bool((grid.numpy()[row[inside], colm[inside]] < 0.5).any())
+            collides = bool((grid.numpy()[row, colm] < 0.5).any())
             cost = (weights.dist * end_distance(points, goal) + weights.curv
                     * squared_curvature_integral(curvature, speed, u) + weights.obs * collides)
             batch_cost.append(float(cost))

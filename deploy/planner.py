@@ -74,6 +74,58 @@ class PlannerStats:
         return self.by_source["fallback_target"] + self.by_source["exact_fallback"]
 
 
+NEAR_RASTER_M = 0.02
+
+
+def _raster_shape(radius: float):
+    n = int(math.ceil(radius / NEAR_RASTER_M))
+    return n, 2 * n  # x in [0, radius], y in [-radius, radius]
+
+
+def _raster_index(points: np.ndarray, radius: float) -> np.ndarray:
+    """Flat raster cells of the points ahead (x >= 0) within `radius`; the others are not near."""
+    nx, ny = _raster_shape(radius)
+    with np.errstate(invalid="ignore"):
+        points = points[(points[:, 0] >= 0.0) & (points[:, 0] ** 2 + points[:, 1] ** 2 <= radius * radius)]
+    ix = np.minimum((points[:, 0] / NEAR_RASTER_M).astype(np.int64), nx - 1)
+    iy = np.clip(((points[:, 1] + radius) / NEAR_RASTER_M).astype(np.int64), 0, ny - 1)
+    return np.unique(ix * ny + iy)
+
+
+def _near_table(paths: np.ndarray, radius: float, clearance: float) -> np.ndarray:
+    """[625, cells] whether a point anywhere in a raster cell could lie within `clearance` of a
+    sample of each path [625, S, 2]: the cell centre within clearance plus its half-diagonal."""
+    nx, ny = _raster_shape(radius)
+    if clearance <= 0.0:
+        return np.zeros((len(paths), nx * ny), dtype=bool)
+    cx = (np.arange(nx) + 0.5) * NEAR_RASTER_M
+    cy = (np.arange(ny) + 0.5) * NEAR_RASTER_M - radius
+    centres = np.stack(np.meshgrid(cx, cy, indexing="ij"), axis=-1).reshape(-1, 2)
+    reach = clearance + NEAR_RASTER_M * math.sqrt(0.5)
+    close = np.hypot(paths[..., 0], paths[..., 1]) <= radius + reach  # [625, S]
+    owner, which = np.nonzero(close)
+    # the B-spline's local support makes many paths share their first samples: score each once
+    unique, inverse = np.unique(np.round(paths[owner, which], 12), axis=0, return_inverse=True)
+    hit = (((unique[:, None, :] - centres[None, :, :]) ** 2).sum(axis=-1) <= reach * reach)[inverse.reshape(-1)]
+    table = np.zeros((len(paths), nx * ny), dtype=bool)
+    bounds = np.searchsorted(owner, np.arange(len(paths) + 1))
+    for i in range(len(paths)):
+        table[i] = hit[bounds[i]:bounds[i + 1]].any(axis=0)
+    table.setflags(write=False)
+    return table
+
+
+_NEAR_TABLES = {}
+
+
+def near_table_for(paths, radius: float, clearance: float) -> np.ndarray:
+    """`_near_table` of a PathSet's paths, computed once per geometry in a process."""
+    key = (paths.spec, paths.samples, radius, clearance)
+    if key not in _NEAR_TABLES:
+        _NEAR_TABLES[key] = _near_table(paths.points, radius, clearance)
+    return _NEAR_TABLES[key]
+
+
 class Planner:
     """Algorithm 1. `actors` has `probs(grids [N,5,5]) -> [N, 5 actors, 5, 5]`; None: exact planner only."""
 
@@ -82,13 +134,13 @@ class Planner:
         self.config = config
         self.paths = PathSet(config.spec, config.weights, config.samples, config.inflation)
         self.stats = PlannerStats()
-        self._u_basis = bspline.sampling_matrices(config.samples)[1]
+        # the direct path: six evenly spaced control points on the segment to the goal
+        self._line_ctrl = np.linspace(0.0, 1.0, 6)
+        self._line_path = bspline.sampling_matrices(config.samples)[1] @ self._line_ctrl
         self._sector_angles = config.spec.sector_centers_rad
         # points ahead closer than this are "near"; leading samples of every path that can pass them
         self._near_radius = config.spec.inner_radius + config.near_clearance_m
-        reach = config.spec.inner_radius + 2.0 * config.near_clearance_m
-        inside = np.hypot(self.paths.points[..., 0], self.paths.points[..., 1]) <= reach
-        self._near_samples = int(np.argmin(inside, axis=1).max()) if (~inside).any(axis=1).all() else config.samples
+        self._near_table = near_table_for(self.paths, self._near_radius, config.near_clearance_m)
 
     def nearest_actor(self, goal_body) -> int:
         """The actor whose normalized target is nearest the goal's direction (clamped to the fov)."""
@@ -101,10 +153,11 @@ class Planner:
         dist = math.hypot(gx, gy)
         reach = min(dist, float(self.config.spec.ring_centers[-1])) if dist > 1e-9 else 0.0
         direction = np.array([gx, gy]) / dist if dist > 1e-9 else np.array([1.0, 0.0])
-        ctrl = np.linspace(0.0, reach, 6)[:, None] * direction[None, :]
+        ctrl = self._line_ctrl[:, None] * (reach * direction)[None, :]
+        path = self._line_path[:, None] * (reach * direction)[None, :]  # evenly spaced on a line: a line
         cost = {"dist": max(dist - reach, 0.0), "curv": 0.0, "obs": 0.0}
         cost["total"] = self.config.weights.dist * cost["dist"]
-        return Plan(True, "direct", -1, -1, ctrl, bspline.evaluate(ctrl, self._u_basis), cost, grid, safety_stop)
+        return Plan(True, "direct", -1, -1, ctrl, path, cost, grid, safety_stop)
 
     def _plan_from(self, source, nearest, target, index, collides, grid, safety_stop) -> Plan:
         w = self.config.weights
@@ -138,10 +191,14 @@ class Planner:
         return plan
 
     def near_collisions(self, near: np.ndarray, index=None) -> np.ndarray:
-        """[len(index)] (default all 625) whether each path passes within the clearance of a near point."""
-        samples = self.paths.points[:, : self._near_samples] if index is None else \
-            self.paths.points[np.asarray(index), : self._near_samples]
-        return self._passes_near(samples, near)
+        """[len(index)] (default all 625) whether each path passes within the clearance of a near point.
+
+        Conservative by at most two raster half-diagonals (2.8 cm): near points are looked up in a
+        2 cm raster whose cells each path's table marks when any point of the cell could be within
+        the clearance of one of its samples, so a cycle costs a table lookup, not a distance matrix.
+        """
+        hits = self._near_table[:, _raster_index(near, self._near_radius)].any(axis=1)
+        return hits if index is None else hits[np.asarray(index)]
 
     def _passes_near(self, samples: np.ndarray, near: np.ndarray) -> np.ndarray:
         """[K] whether any of the samples [K, S, 2] of each path lies within the clearance of a point."""

@@ -102,11 +102,11 @@ def polar(points: np.ndarray):
 
 
 def cell_of_polar(r: np.ndarray, theta: np.ndarray, spec: GridSpec):
-    """(row, column, inside) for points in polar form; `inside` marks the points that bin.
+    """(row, column, inside): `inside` [N] marks the points that bin; `row` and `column` are the
+    cells of those points only, in order.
 
     Points closer than the inner radius, beyond range, outside the field of view or not finite
     are outside (the published code wraps near points into the outer ring; that is not done here).
-    Row and column of points outside are meaningless.
     """
     w = spec.ring_width
     sw = spec.sector_width_rad
@@ -114,11 +114,11 @@ def cell_of_polar(r: np.ndarray, theta: np.ndarray, spec: GridSpec):
     with np.errstate(invalid="ignore"):  # NaN compares False, so non-finite points drop out
         inside = (r >= w * (1.0 - _BORDER_EPS)) & (r <= spec.range_m * (1.0 + _BORDER_EPS))
         inside &= np.abs(theta) <= half + sw * _BORDER_EPS
-        col = np.floor(np.where(inside, r, w) / w + _BORDER_EPS).astype(np.int64) - 1
-        row = np.floor((half - np.where(inside, theta, half)) / sw + _BORDER_EPS).astype(np.int64)
-    np.clip(col, 0, RINGS - 1, out=col)
-    np.clip(row, 0, SECTORS - 1, out=row)
-    return row, col, inside
+    keep = np.flatnonzero(inside)
+    # both quotients are >= -eps here, so truncation toward zero is the floor of the border rule
+    col = np.maximum((r[keep] * (1.0 / w) + _BORDER_EPS).astype(np.int64) - 1, 0)
+    row = ((half - theta[keep]) * (1.0 / sw) + _BORDER_EPS).astype(np.int64)
+    return np.minimum(row, SECTORS - 1), np.minimum(col, RINGS - 1), inside
 
 
 def cell_of_points(points: np.ndarray, spec: GridSpec):
@@ -128,12 +128,12 @@ def cell_of_points(points: np.ndarray, spec: GridSpec):
 
 def bin_polar(r: np.ndarray, theta: np.ndarray, spec: GridSpec = GridSpec()) -> np.ndarray:
     """Bin points in polar form into the float32 [5, 5] grid (1 free, 0 occupied)."""
-    row, col, inside = cell_of_polar(r, theta, spec)
-    counts = np.bincount((row * RINGS + col)[inside], minlength=SECTORS * RINGS)
+    row, col, _ = cell_of_polar(r, theta, spec)
+    counts = np.bincount(row * RINGS + col, minlength=SECTORS * RINGS)
     occupied = (counts >= spec.min_points).reshape(SECTORS, RINGS)
     if spec.shadow:
         occupied = np.logical_or.accumulate(occupied, axis=1)
-    return np.where(occupied, 0.0, 1.0).astype(np.float32)
+    return (1.0 - occupied).astype(np.float32)
 
 
 def bin_points(points: np.ndarray, spec: GridSpec = GridSpec()) -> np.ndarray:

@@ -57,7 +57,7 @@ def footprint(points: np.ndarray, spec: GridSpec, inflation: float = 0.0) -> np.
     else:
         row, col, inside = cell_of_points(flat, spec)
         touched = np.zeros((flat.shape[0], SECTORS * RINGS), dtype=bool)
-        touched[np.nonzero(inside)[0], (row * RINGS + col)[inside]] = True
+        touched[np.flatnonzero(inside), row * RINGS + col] = True
     return touched.reshape(pts.shape[:-2] + (pts.shape[-2], SECTORS * RINGS)).any(axis=-2)
 
 

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from deploy.planner import Planner, PlannerConfig
+from deploy.planner import NEAR_RASTER_M, Planner, PlannerConfig
 from smartbsp.grid import GridSpec, bin_points
 from smartbsp.paths import choice_index
 
@@ -122,10 +122,17 @@ def test_paths_passing_a_point_too_near_for_the_grid_collide():
     planner = Planner(None)
     near = np.array([[0.6, -0.09]])  # inside the near radius, just right of the straight start
     hits = planner.near_collisions(near)
-    # brute force over every sample of every path
+    # brute force over every sample of every path: the raster lookup never misses a pass within the
+    # clearance, and flags nothing farther than two raster half-diagonals beyond it
     d = np.linalg.norm(planner.paths.points - near[0], axis=-1).min(axis=1)
-    np.testing.assert_array_equal(hits, d <= planner.config.near_clearance_m)
+    c = planner.config.near_clearance_m
+    assert (hits >= (d <= c)).all() and (hits <= (d <= c + NEAR_RASTER_M * np.sqrt(2))).all()
     assert hits.any() and not hits.all()
+    rng = np.random.default_rng(4)
+    for point in rng.uniform([0.0, -0.6], [0.6, 0.6], size=(40, 2)):
+        d = np.linalg.norm(planner.paths.points - point, axis=-1).min(axis=1)
+        hits = planner.near_collisions(point[None])
+        assert (hits >= (d <= c)).all() and (hits <= (d <= c + NEAR_RASTER_M * np.sqrt(2))).all()
     clearance = planner.config.near_clearance_m
     plan = planner.plan(near, (1.0, -2.0))  # the goal is on the point's side
     assert plan.ok and np.linalg.norm(plan.path - near[0], axis=1).min() > clearance
