@@ -93,6 +93,10 @@ class PIDTrackerConfig:
     integral_limit: float = 0.5  # |integral of heading error| (rad s) is clipped to this
     max_steer_rad: float = 0.6
 
+    @property
+    def output_limit(self) -> float:
+        return self.max_steer_rad
+
 
 @dataclass(frozen=True)
 class PurePursuitConfig:
@@ -113,6 +117,10 @@ class DiffDriveTrackerConfig:
     kd: float = 0.05
     integral_limit: float = 0.5
     max_yaw_rate_radps: float = 2.0
+
+    @property
+    def output_limit(self) -> float:
+        return self.max_yaw_rate_radps
 
 
 class _HeadingPID:
@@ -148,8 +156,7 @@ class PIDHeadingTracker:
     def update(self, path: np.ndarray, pose: Sequence[float], dt: float) -> Tuple[float, float]:
         c = self.config
         self.last_error = _bearing_error(lookahead_point(path, pose, c.lookahead_m), pose)
-        steer = _clamp(self._pid(self.last_error, dt), -c.max_steer_rad, c.max_steer_rad)
-        return c.speed_mps, steer
+        return c.speed_mps, _clamp(self._pid(self.last_error, dt), -c.output_limit, c.output_limit)
 
 
 class PurePursuitTracker:
@@ -172,19 +179,8 @@ class PurePursuitTracker:
         return c.speed_mps, _clamp(steer, -c.max_steer_rad, c.max_steer_rad)
 
 
-class DiffDrivePIDTracker:
-    """(speed, yaw rate) from the heading PID for the differential-drive robot."""
+class DiffDrivePIDTracker(PIDHeadingTracker):
+    """(speed, yaw rate): the same heading PID, its output a yaw rate for the differential-drive robot."""
 
     def __init__(self, config: DiffDriveTrackerConfig = DiffDriveTrackerConfig()):
-        self.config = config
-        self._pid = _HeadingPID(config.kp, config.ki, config.kd, config.integral_limit)
-        self.last_error = 0.0
-
-    def reset(self) -> None:
-        self._pid.reset()
-
-    def update(self, path: np.ndarray, pose: Sequence[float], dt: float) -> Tuple[float, float]:
-        c = self.config
-        self.last_error = _bearing_error(lookahead_point(path, pose, c.lookahead_m), pose)
-        omega = _clamp(self._pid(self.last_error, dt), -c.max_yaw_rate_radps, c.max_yaw_rate_radps)
-        return c.speed_mps, omega
+        super().__init__(config)
