@@ -22,6 +22,8 @@ from typing import Callable, FrozenSet, Optional
 
 from deploy.bridge.can_bridge import FAULT_SIGNALS, HEARTBEAT_STATES, load_dbc
 
+from .device import EmulatedDevice
+
 log = logging.getLogger(__name__)
 
 
@@ -45,7 +47,9 @@ def follow_command(command: CanBoardCommand, now: float) -> CanBoardState:
     return CanBoardState(command.speed, command.steer)
 
 
-class EmulatedCanBoard:
+class EmulatedCanBoard(EmulatedDevice):
+    device_name = "emulated CAN board"
+
     def __init__(
         self,
         bus,
@@ -54,6 +58,7 @@ class EmulatedCanBoard:
         dbc_path: Optional[str] = None,
         clock: Callable[[], float] = time.monotonic,
     ):
+        super().__init__()
         self.bus = bus
         self.state_fn = follow_command if state_fn is None else state_fn
         self.watchdog_s = watchdog_s
@@ -70,13 +75,10 @@ class EmulatedCanBoard:
         self.bad_frames = 0
         self.watchdog_trips = 0
         self.host_state = None  # type: Optional[int]
-        self.error = None  # type: Optional[BaseException]
         self._last = CanBoardCommand()
         self._tripped = True
         self._seq_fault = False
         self._expect = None  # type: Optional[int]
-        self._stop = threading.Event()
-        self._thread = None  # type: Optional[threading.Thread]
 
     @property
     def command(self) -> CanBoardCommand:
@@ -84,27 +86,6 @@ class EmulatedCanBoard:
         if self._tripped or self._clock() - last.stamp > self.watchdog_s:
             return CanBoardCommand(0.0, 0.0, last.stamp, watchdog=True)
         return last
-
-    def start(self) -> "EmulatedCanBoard":
-        if self._thread is None:
-            self._stop.clear()
-            self._thread = threading.Thread(target=self._run, name="emulated-can-board", daemon=True)
-            self._thread.start()
-        return self
-
-    def close(self) -> None:
-        if self._thread is not None:
-            self._stop.set()
-            self._thread.join()
-            self._thread = None
-        if self.error is not None:
-            raise RuntimeError("emulated CAN board failed") from self.error
-
-    def __enter__(self) -> "EmulatedCanBoard":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     def _handle(self, msg, now: float) -> None:
         if msg.arbitration_id not in (self._cmd_id, self._host_hb_id):
@@ -175,10 +156,13 @@ class EmulatedCanBoard:
             log.error("emulated CAN board failed: %r", exc)
 
 
-class SlcanTcpPeer:
+class SlcanTcpPeer(EmulatedDevice):
     """A loopback TCP server speaking slcan to one client, relaying frames to/from ``bus``."""
 
+    device_name = "slcan peer"
+
     def __init__(self, bus, host: str = "127.0.0.1", port: int = 0):
+        super().__init__()
         if host not in ("127.0.0.1", "localhost"):
             raise ValueError(f"SlcanTcpPeer serves loopback only, not {host!r}")
         self.bus = bus
@@ -192,35 +176,14 @@ class SlcanTcpPeer:
         self.is_open = False
         self.bitrate_code = None  # type: Optional[str]
         self.frames_in = self.frames_out = self.errors = 0
-        self.error = None  # type: Optional[BaseException]
-        self._stop = threading.Event()
-        self._thread = None  # type: Optional[threading.Thread]
+
+    def _release(self) -> None:
+        self.drop_client()
+        self._server.close()
 
     @property
     def url(self) -> str:
         return f"socket://{self.host}:{self.port}"
-
-    def start(self) -> "SlcanTcpPeer":
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._run, name="slcan-peer", daemon=True)
-            self._thread.start()
-        return self
-
-    def close(self) -> None:
-        if self._thread is not None:
-            self._stop.set()
-            self._thread.join()
-            self._thread = None
-        self.drop_client()
-        self._server.close()
-        if self.error is not None:
-            raise RuntimeError("slcan peer failed") from self.error
-
-    def __enter__(self) -> "SlcanTcpPeer":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     def drop_client(self) -> None:
         """Close the client's connection (a USB-CAN adapter pulled out)."""

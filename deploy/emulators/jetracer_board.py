@@ -29,6 +29,7 @@ from deploy.bridge.jetracer_protocol import (
     encode_status,
 )
 
+from .device import EmulatedDevice
 from .links import ByteLink
 
 log = logging.getLogger(__name__)
@@ -85,12 +86,14 @@ class KinematicBoardModel:
         )
 
 
-class EmulatedJetRacerBoard:
+class EmulatedJetRacerBoard(EmulatedDevice):
     """The board's side of the serial line. ``start()`` (or ``with``) runs it in a thread.
 
     Test hooks: ``silent`` (stop sending status while still obeying commands), ``inject(bytes)``
     (garbage on the line), ``link.unplug()/replug()`` (a port that disappears). Received frames
     are kept in ``velocity_log`` (bounded) with their arrival time."""
+
+    device_name = "emulated JetRacer board"
 
     def __init__(
         self,
@@ -101,6 +104,7 @@ class EmulatedJetRacerBoard:
         clock: Callable[[], float] = time.monotonic,
         log_size: int = 10000,
     ):
+        super().__init__()
         if not watchdog_s > 0 or not status_period_s > 0:
             raise ValueError("watchdog_s and status_period_s must be > 0")
         self.link = link
@@ -115,13 +119,13 @@ class EmulatedJetRacerBoard:
         self.velocity_log = collections.deque(maxlen=log_size)  # type: Deque[BoardCommand]
         self.watchdog_trips = 0
         self.status_sent = 0
-        self.error = None  # type: Optional[BaseException]
         self._last = BoardCommand()
         self._tripped = True
         self._lock = threading.Lock()
         self._pending = bytearray()
-        self._stop = threading.Event()
-        self._thread = None  # type: Optional[threading.Thread]
+
+    def _release(self) -> None:
+        self.link.close()
 
     @property
     def url(self) -> str:
@@ -141,29 +145,6 @@ class EmulatedJetRacerBoard:
         """Queue raw bytes (garbage, a hand-made frame) to go out before the next status."""
         with self._lock:
             self._pending.extend(data)
-
-    def start(self) -> "EmulatedJetRacerBoard":
-        if self._thread is None:
-            self._stop.clear()
-            self._thread = threading.Thread(target=self._run, name="emulated-jetracer", daemon=True)
-            self._thread.start()
-        return self
-
-    def close(self) -> None:
-        """Stop the thread and close the link; re-raises an error the emulator thread hit."""
-        if self._thread is not None:
-            self._stop.set()
-            self._thread.join()
-            self._thread = None
-        self.link.close()
-        if self.error is not None:
-            raise RuntimeError("emulated JetRacer board failed") from self.error
-
-    def __enter__(self) -> "EmulatedJetRacerBoard":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     def _handle(self, frame, now: float) -> None:
         if frame.type == TYPE_VELOCITY:

@@ -35,6 +35,7 @@ from deploy.lidar.protocol import (
     encode_sample,
 )
 
+from .device import EmulatedDevice
 from .links import ByteLink
 
 log = logging.getLogger(__name__)
@@ -49,7 +50,9 @@ class LidarState:
     stamp: float  # simulation time of this state
 
 
-class EmulatedRPLidar:
+class EmulatedRPLidar(EmulatedDevice):
+    device_name = "emulated RPLIDAR"
+
     def __init__(
         self,
         link: ByteLink,
@@ -63,6 +66,7 @@ class EmulatedRPLidar:
         quality: int = 47,
         clock: Callable[[], float] = time.monotonic,
     ):
+        super().__init__()
         if samples_per_rev < 2 or not rev_hz > 0 or not watchdog_s > 0:
             raise ValueError("samples_per_rev >= 2, rev_hz > 0 and watchdog_s > 0 required")
         self.link = link
@@ -79,17 +83,17 @@ class EmulatedRPLidar:
         self.stalled = False
         self.requests = []  # commands received, in order
         self.samples_sent = 0
-        self.error = None  # type: Optional[BaseException]
         self._pending = bytearray()
         self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread = None  # type: Optional[threading.Thread]
         self._rx = bytearray()
         self._tx = bytearray()
         self._index = 0
         self._state = None  # type: Optional[LidarState]
         self._stamp_changed = 0.0
         self._rev_ranges = None
+
+    def _release(self) -> None:
+        self.link.close()
 
     @property
     def url(self) -> str:
@@ -99,29 +103,6 @@ class EmulatedRPLidar:
         """Raw bytes (garbage) to go out before the next samples."""
         with self._lock:
             self._pending.extend(data)
-
-    def start(self) -> "EmulatedRPLidar":
-        if self._thread is None:
-            self._stop.clear()
-            self._thread = threading.Thread(target=self._run, name="emulated-rplidar", daemon=True)
-            self._thread.start()
-        return self
-
-    def close(self) -> None:
-        if self._thread is not None:
-            self._stop.set()
-            self._thread.join()
-            self._thread = None
-        self.link.close()
-        if self.error is not None:
-            raise RuntimeError("emulated RPLIDAR failed") from self.error
-
-    def __enter__(self) -> "EmulatedRPLidar":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
     # -- protocol
     def _handle_requests(self, out: bytearray) -> None:
         rx = self._rx
