@@ -3,11 +3,13 @@
 From the points of a scan and the goal, both in the planning frame (body frame, x forward, y
 left, centred on the LiDAR), build the grid. If nothing is observed (no point in the field of view
 within range, the inner radius included), head straight for the goal, unless that line passes a
-point beside the car.
-Otherwise take the actor whose normalized target is nearest the goal direction and its argmax
-path; if that path collides, switch to the fallback target: the actor path with the least
-curvature-plus-collision cost among the five. Beyond the paper: when all five collide, fall back
-to the exact planner, and when even that finds no free path, say so (`ok` False: the car stops).
+point beside the car. Otherwise take the actor whose normalized target is nearest the goal
+direction and its argmax path; if that path collides, switch to the fallback target: the actor
+path with the least curvature-plus-collision cost among the five. Beyond the paper: when all five
+collide, fall back to the exact planner, and when even that finds no free path, say so (`ok`
+False: the car stops). Also beyond the paper, the near-field check: points ahead closer than the
+inner radius plus the car's half width are too near for the grid's cells, so a path that passes
+within that clearance of one collides too.
 
 All five actors run in one onnxruntime call per cycle. Without actors the planner is the exact
 planner alone (`--planner exact`). Points inside the stop zone (the inner radius, over the
@@ -138,7 +140,7 @@ class Planner:
         self._line_ctrl = np.linspace(0.0, 1.0, 6)
         self._line_path = bspline.sampling_matrices(config.samples)[1] @ self._line_ctrl
         self._sector_angles = config.spec.sector_centers_rad
-        # points ahead closer than this are "near"; leading samples of every path that can pass them
+        # points ahead closer than this are "near": checked against the paths themselves
         self._near_radius = config.spec.inner_radius + config.near_clearance_m
         self._near_table = near_table_for(self.paths, self._near_radius, config.near_clearance_m)
 
