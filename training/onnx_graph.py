@@ -71,9 +71,9 @@ def _model(graph) -> onnx.ModelProto:
     return model
 
 
-def actor_model(weights: dict, name: str = "smartbsp_actor") -> onnx.ModelProto:
-    """One actor's ONNX model (the contract's per-actor file) from `actor_weights(actor)`."""
-    final_relu = weights["variant"] == "paper"
+def _conv_nodes(final_relu: bool) -> list:
+    """grid -> "logits": zero-padded Conv plus offsets, Relu, zero-padded Conv plus offsets [, Relu];
+    the same nodes for one actor's file and for the merged graph (whose weights are stacked)."""
     nodes = [
         helper.make_node("Conv", [INPUT_NAME, "conv1.weight"], ["conv1"], kernel_shape=[3, 3], pads=[1, 1, 1, 1],
                          name="conv1"),
@@ -86,6 +86,13 @@ def actor_model(weights: dict, name: str = "smartbsp_actor") -> onnx.ModelProto:
     ]
     if final_relu:
         nodes.append(helper.make_node("Relu", ["conv2_offset"], ["logits"], name="relu2"))
+    return nodes
+
+
+def actor_model(weights: dict, name: str = "smartbsp_actor") -> onnx.ModelProto:
+    """One actor's ONNX model (the contract's per-actor file) from `actor_weights(actor)`."""
+    final_relu = weights["variant"] == "paper"
+    nodes = _conv_nodes(final_relu)
     nodes += [
         helper.make_node("Reshape", ["logits", "shape"], ["logits2d"], name="reshape"),
         helper.make_node("Softmax", ["logits2d"], [OUTPUT_NAME], axis=1, name="softmax_rows"),
@@ -117,18 +124,7 @@ def merged_model(weights: Sequence[dict], name: str = "smartbsp_actors") -> onnx
     w2 = np.zeros((k, k * channels, 3, 3), dtype=np.float32)
     for i, w in enumerate(weights):
         w2[i, i * channels:(i + 1) * channels] = w["w2"][0]
-    nodes = [
-        helper.make_node("Conv", [INPUT_NAME, "conv1.weight"], ["conv1"], kernel_shape=[3, 3], pads=[1, 1, 1, 1],
-                         name="conv1"),
-        helper.make_node("Add", ["conv1", "conv1.offset"], ["conv1_offset"], name="conv1_offset"),
-        helper.make_node("Relu", ["conv1_offset"], ["hidden"], name="relu1"),
-        helper.make_node("Conv", ["hidden", "conv2.weight"], ["conv2"], kernel_shape=[3, 3], pads=[1, 1, 1, 1],
-                         name="conv2"),
-        helper.make_node("Add", ["conv2", "conv2.offset"], ["conv2_offset" if final_relu else "logits"],
-                         name="conv2_offset"),
-    ]
-    if final_relu:
-        nodes.append(helper.make_node("Relu", ["conv2_offset"], ["logits"], name="relu2"))
+    nodes = _conv_nodes(final_relu)
     nodes.append(helper.make_node("Softmax", ["logits"], [OUTPUT_NAME], axis=2, name="softmax_rows"))
     inits = [
         numpy_helper.from_array(np.concatenate([w["w1"] for w in weights], axis=0), "conv1.weight"),
