@@ -7,6 +7,7 @@ import time
 
 import can
 import pytest
+from bridge_testing import drive, wait_until
 
 from deploy.bridge import BridgeDisconnectedError, BridgeParams, BridgeTimeoutError, make_bridge
 from deploy.bridge.can_bridge import CanBridge, load_dbc
@@ -15,21 +16,6 @@ from smartbsp.vehicle import JETRACER
 
 FAST = BridgeParams(host_watchdog_s=0.3, status_timeout_s=0.15, reconnect_interval_s=0.05)
 _channels = itertools.count()
-
-
-def wait_until(predicate, timeout=3.0, what="condition"):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError("timed out waiting for " + what)
-        time.sleep(0.005)
-
-
-def drive(bridge, speed, steer, duration):
-    end = time.monotonic() + duration
-    while time.monotonic() < end:
-        bridge.send_command(speed, steer)
-        time.sleep(0.02)
 
 
 @pytest.fixture

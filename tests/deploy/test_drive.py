@@ -3,10 +3,10 @@ driver against the emulated motor board (a kinematic car) and an emulated, backw
 RPLIDAR that sees one round obstacle computed analytically from the board's pose."""
 import math
 import threading
-import time
 
 import numpy as np
 import pytest
+from bridge_testing import wait_until
 
 from deploy.bridge import BridgeParams, SerialBridge
 from deploy.cmd_drive import build_tracker
@@ -89,9 +89,8 @@ def test_drives_around_the_obstacle_to_the_goal_and_stops(rig):
 
 def assert_stopped(board):
     """The board's last velocity frame is a stop: zero speed and centred steering (vx, yaw rate 0)."""
-    deadline = time.monotonic() + 0.5  # the bridge's I/O thread sends within a 20 ms period
-    while not (board.velocity_log and board.velocity_log[-1].vx == 0.0) and time.monotonic() < deadline:
-        time.sleep(0.01)
+    # the bridge's I/O thread sends within a 20 ms period
+    wait_until(lambda: board.velocity_log and board.velocity_log[-1].vx == 0.0, 0.5, "a stop frame")
     last = board.velocity_log[-1]
     assert (last.vx, last.vy, last.yaw_rate) == (0.0, 0.0, 0.0)
 

@@ -1,10 +1,10 @@
 """RPLIDAR protocol against hand-written bytes, a fuzzed sample decoder, and the driver end to end
 against the emulated RPLIDAR; the UDP scan source."""
 import math
-import time
 
 import numpy as np
 import pytest
+from bridge_testing import wait_until
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -43,14 +43,6 @@ SAMPLE_START = bytes([0x3D, 0x01, 0x2D, 0xA0, 0x0F])
 # not a start, quality 63, angle 359.984375 deg (q6 23039 = 0x59FF), no return (0)
 # byte0 = 63 << 2 | 0b10 = 0xFE; byte1 = (0x7F << 1) | 1 = 0xFF; byte2 = 23039 >> 7 = 179 = 0xB3
 SAMPLE_LAST = bytes([0xFE, 0xFF, 0xB3, 0x00, 0x00])
-
-
-def wait_until(predicate, timeout=3.0, what="condition"):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError("timed out waiting for " + what)
-        time.sleep(0.005)
 
 
 def test_requests_and_scan_descriptor_byte_by_byte():

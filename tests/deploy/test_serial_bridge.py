@@ -9,6 +9,7 @@ import time
 
 import pytest
 import serial
+from bridge_testing import drive, wait_until
 
 from deploy.bridge import (
     BridgeDisconnectedError,
@@ -27,22 +28,6 @@ from smartbsp.vehicle import JETRACER, yaw_rate_from_steer
 
 FAST = BridgeParams(host_watchdog_s=0.3, status_timeout_s=0.15, reconnect_interval_s=0.05)
 L = JETRACER.wheelbase_m
-
-
-def wait_until(predicate, timeout=3.0, what="condition"):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError("timed out waiting for " + what)
-        time.sleep(0.005)
-
-
-def drive(bridge, speed, steer, duration):
-    """A drive loop's worth of commands: fresh every 20 ms for ``duration``."""
-    end = time.monotonic() + duration
-    while time.monotonic() < end:
-        bridge.send_command(speed, steer)
-        time.sleep(0.02)
 
 
 @pytest.fixture
