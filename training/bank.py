@@ -6,7 +6,9 @@ grouped convolutions with `groups=K`) and computes them as matrix products: on a
 with 1, a 3x3 convolution is a fixed linear map, so each layer is (weights @ a constant 0/1 tap
 table) applied to the 25 interior cells plus a bias from the taps that read the padding. That is
 2.5x faster than mkldnn's grouped convolution for these tiny tensors (forward and backward), and
-equals K separate `Actor` modules (tested to 1e-6). Adam is element-wise, so summing the K losses
+equals K separate `Actor` modules (tested to 1e-6). The C -> C layers of deeper actors would be
+[C*25, C*25] matrices per actor; those run as one grouped convolution instead, which is 3x faster
+at 32 channels. Adam is element-wise, so summing the K losses
 and taking one step updates each actor as its own optimizer would.
 
 `CriticBank` does the same for the critics: the two convolutions, then the 25-128-128-128-1
@@ -71,35 +73,53 @@ def _conv_grouped(h: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Te
     return torch.baddbmm(bias.unsqueeze(1), h, dense)
 
 
-def _conv_body(grid: torch.Tensor, w1, b1, w2, b2, groups: int) -> torch.Tensor:
-    """conv1 (1 -> C per group), ReLU, conv2 (C -> 1 per group): grid [N,1,5,5] -> [K, N, 25]."""
+def _conv_body(grid: torch.Tensor, w1, b1, w2, b2, groups: int, hidden=()) -> torch.Tensor:
+    """conv1 (1 -> C per group), ReLU, [hidden C -> C convs, ReLU,] last conv (C -> 1 per group):
+    grid [N,1,5,5] -> [K, N, 25]. `hidden` holds (weight [K*C, C, 3, 3], bias [K*C]) pairs."""
     n = grid.shape[0]
     h = F.relu(_conv_first(grid.reshape(n, GRID * GRID), w1, b1))  # [N, K*C, 25]
+    for w, b in hidden:
+        # a C -> C layer is 800x800 per actor as a dense matrix: grouped conv is 3x faster here
+        x = F.pad(h.view(n, -1, GRID, GRID), (1, 1, 1, 1), value=1.0)
+        h = F.relu(F.conv2d(x, w, b, groups=groups)).view(n, -1, GRID * GRID)
     h = h.view(n, groups, -1).transpose(0, 1)  # [K, N, C*25]
     return _conv_grouped(h, w2, b2)
 
 
 class ActorBank(nn.Module):
-    """K actors: grid [N,1,5,5] -> logits [N, K, 5 rows, 5 columns] (all actors see the same grids)."""
+    """K actors: grid [N,1,5,5] -> logits [N, K, 5 rows, 5 columns] (all actors see the same grids).
+
+    Weights: w1/b1 the first layer, hidden_w/hidden_b the C -> C layers (none for two layers),
+    w2/b2 the last layer (the names of the published two-layer bank)."""
 
     def __init__(self, variant: str = "paper", channels: int = 20, actors: int = SECTORS,
-                 generator: torch.Generator = None):
+                 generator: torch.Generator = None, layers: int = 2):
         super().__init__()
         if variant not in ACTOR_VARIANTS:
             raise ValueError(f"unknown actor variant {variant!r}; choose from {ACTOR_VARIANTS}")
+        if layers < 2:
+            raise ValueError(f"an actor needs at least 2 conv layers, got {layers}")
         if generator is None:
             generator = torch.Generator().manual_seed(0)
         self.variant = variant
         self.channels = channels
         self.actors = actors
+        self.layers = layers
         k, c = actors, channels
+        # drawn in layer order, so a two-layer bank gets the same weights as before `layers` existed
         self.w1 = _uniform((k * c, 1, 3, 3), 9, generator)
         self.b1 = _uniform((k * c,), 9, generator)
+        self.hidden_w = nn.ParameterList()
+        self.hidden_b = nn.ParameterList()
+        for _ in range(layers - 2):
+            self.hidden_w.append(_uniform((k * c, c, 3, 3), 9 * c, generator))
+            self.hidden_b.append(_uniform((k * c,), 9 * c, generator))
         self.w2 = _uniform((k, c, 3, 3), 9 * c, generator)
         self.b2 = _uniform((k,), 9 * c, generator)
 
     def logits(self, grid: torch.Tensor) -> torch.Tensor:
-        z = _conv_body(grid, self.w1, self.b1, self.w2, self.b2, self.actors)  # [K, N, 25]
+        z = _conv_body(grid, self.w1, self.b1, self.w2, self.b2, self.actors,
+                       zip(self.hidden_w, self.hidden_b))  # [K, N, 25]
         z = z.transpose(0, 1).reshape(grid.shape[0], self.actors, GRID, GRID)
         return F.relu(z) if self.variant == "paper" else z
 
@@ -107,32 +127,34 @@ class ActorBank(nn.Module):
         """probs [N, K, 5, 5], each column a softmax over the 5 rows."""
         return torch.softmax(self.logits(grid), dim=2)
 
+    def _layer_weights(self):
+        """[(weight, bias)] per layer, each stacked over the K actors along the output channels."""
+        return [(self.w1, self.b1), *zip(self.hidden_w, self.hidden_b), (self.w2, self.b2)]
+
     def to_actors(self):
         """K separate `Actor` modules with this bank's weights (what checkpoints and ONNX use)."""
-        c = self.channels
         out = []
         for k in range(self.actors):
-            actor = Actor(self.variant, c)
+            actor = Actor(self.variant, self.channels, self.layers)
             with torch.no_grad():
-                actor.conv1.weight.copy_(self.w1[k * c:(k + 1) * c])
-                actor.conv1.bias.copy_(self.b1[k * c:(k + 1) * c])
-                actor.conv2.weight.copy_(self.w2[k:k + 1])
-                actor.conv2.bias.copy_(self.b2[k:k + 1])
+                for conv, (w, b) in zip(actor.convs(), self._layer_weights()):
+                    rows = w.shape[0] // self.actors
+                    conv.weight.copy_(w[k * rows:(k + 1) * rows])
+                    conv.bias.copy_(b[k * rows:(k + 1) * rows])
             out.append(actor.eval())
         return out
 
     @classmethod
     def from_actors(cls, actors) -> "ActorBank":
-        """A bank holding copies of the weights of `actors` (same variant and channels)."""
+        """A bank holding copies of the weights of `actors` (same variant, channels and layers)."""
         first = actors[0]
-        if any(a.variant != first.variant or a.channels != first.channels for a in actors):
-            raise ValueError("all actors of a bank need the same variant and channels")
-        bank = cls(first.variant, first.channels, len(actors))
+        if any((a.variant, a.channels, a.layers) != (first.variant, first.channels, first.layers) for a in actors):
+            raise ValueError("all actors of a bank need the same variant, channels and layers")
+        bank = cls(first.variant, first.channels, len(actors), layers=first.layers)
         with torch.no_grad():
-            bank.w1.copy_(torch.cat([a.conv1.weight for a in actors]))
-            bank.b1.copy_(torch.cat([a.conv1.bias for a in actors]))
-            bank.w2.copy_(torch.cat([a.conv2.weight for a in actors]))
-            bank.b2.copy_(torch.cat([a.conv2.bias for a in actors]))
+            for i, (w, b) in enumerate(bank._layer_weights()):
+                w.copy_(torch.cat([a.convs()[i].weight for a in actors]))
+                b.copy_(torch.cat([a.convs()[i].bias for a in actors]))
         return bank
 
 

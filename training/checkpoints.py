@@ -1,6 +1,6 @@
 """Checkpoint folders of trained actors: `actor_K.pt` state dicts plus `checkpoint.json`.
 
-checkpoint.json: {"format": "smartbsp.checkpoints/1", "variant", "channels", "grid", "cost",
+checkpoint.json: {"format": "smartbsp.checkpoints/1", "variant", "channels", "layers", "grid", "cost",
 "actors": [{"target_sector": K, "path": "actor_K.pt", "sha256": ...}], ...extra keys (config,
 versions, metrics)}. Files are written to a temporary name and renamed, so an interrupted run
 never leaves half a file; loading uses `torch.load(weights_only=True)`.
@@ -44,7 +44,7 @@ def save_actors(folder, actors, meta: dict) -> Path:
         entries.append({"target_sector": k, "path": name, "sha256": sha256_of(folder / name)})
     doc = dict(meta)
     doc.update({"format": FORMAT, "variant": actors[0].variant, "channels": actors[0].channels,
-                "actors": entries})
+                "layers": actors[0].layers, "actors": entries})
     write_bytes_atomic(folder / META, (json.dumps(doc, indent=2) + "\n").encode())
     return folder
 
@@ -76,7 +76,7 @@ def load_actors(folder):
             raise InputError(f"{path}: missing (listed in {folder / META})")
         if "sha256" in entry and sha256_of(path) != entry["sha256"]:
             raise InputError(f"{path}: sha256 does not match {folder / META}")
-        actor = Actor(meta.get("variant", "paper"), int(meta.get("channels", 20)))
+        actor = Actor(meta.get("variant", "paper"), int(meta.get("channels", 20)), int(meta.get("layers", 2)))
         try:
             actor.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
         except Exception as exc:  # a truncated or foreign file: name it

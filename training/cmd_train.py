@@ -32,6 +32,8 @@ _FLAGS = {
     "surrogate": (str, "cost (correct clipped bound) or published (the authors' min, for comparison)"),
     "variant": (str, "actor variant: paper (final ReLU) or linear"),
     "channels": (int, "actor hidden channels"),
+    "layers": (int, "actor 3x3 conv layers (2 = the paper)"),
+    "logit_penalty": (float, "weight of the actors' mean squared logit (keeps them trainable)"),
     "critic_channels": (int, "critic conv channels"),
     "critic_hidden": (int, "critic hidden width"),
     "cost": (str, "cost weights preset: paper or authors"),

@@ -35,13 +35,15 @@ class TrainConfig:
     surrogate: str = "cost"          # "cost": the pessimistic bound for a cost; "published": the authors' min
     variant: str = "paper"           # actor variant: paper (final ReLU) or linear (training/networks.py)
     channels: int = 20               # actor hidden channels (20 = the paper's 381 parameters)
+    layers: int = 2                  # actor 3x3 conv layers (2 = the paper)
+    logit_penalty: float = 0.0       # weight of the actors' mean squared logit (0 = the paper)
     critic_channels: int = 10        # critic conv channels
     critic_hidden: int = 128         # critic hidden layer width
     cost: str = "paper"              # cost weights preset (smartbsp.cost.COST_PRESETS)
     checkpoint_every: int = 500      # batches between resumable checkpoints
 
     def __post_init__(self):
-        positive = ("grids", "epochs", "batch_size", "samples_per_grid", "updates", "channels",
+        positive = ("grids", "epochs", "batch_size", "samples_per_grid", "updates", "channels", "layers",
                     "critic_channels", "critic_hidden", "checkpoint_every")
         for name in positive:
             value = getattr(self, name)
@@ -55,6 +57,10 @@ class TrainConfig:
             raise ValueError(f"clip must be in (0, 1), got {self.clip}")
         if self.entropy_coef < 0.0:
             raise ValueError(f"entropy_coef must be >= 0, got {self.entropy_coef}")
+        if self.logit_penalty < 0.0:
+            raise ValueError(f"logit_penalty must be >= 0, got {self.logit_penalty}")
+        if self.layers < 2:
+            raise ValueError(f"layers must be at least 2, got {self.layers}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         if self.surrogate not in SURROGATES:
@@ -100,10 +106,12 @@ class TrainConfig:
 
 PRESETS = {
     "paper": TrainConfig(),
-    # docs/training.md: the linear variant (the paper's final ReLU kills whole actors), 64 hidden
-    # channels, batches of 100 grids with 4 sampled paths each, 50,000 grids, lr decaying to 0.
-    "default": TrainConfig(variant="linear", channels=64, batch_size=100, samples_per_grid=4,
-                           grids=50000, lr_schedule="linear", checkpoint_every=100),
+    # docs/training.md: the linear variant (the paper's final ReLU kills whole actors), three conv
+    # layers of 16 channels (every column sees all five rings), a small logit penalty (saturated
+    # softmaxes stop learning), batches of 100 grids with 4 sampled paths each, 50,000 grids, lr
+    # decaying to 0.
+    "default": TrainConfig(variant="linear", layers=3, channels=16, logit_penalty=0.01, batch_size=100,
+                           samples_per_grid=4, grids=50000, lr_schedule="linear", checkpoint_every=100),
 }
 
 

@@ -142,7 +142,7 @@ def export(checkpoints, out) -> Path:
     diff, n_checked = _quick_parity(actors, out)
     log.info("%s: %d actor files and %s written and checked (opset %d, IR %d); torch vs onnxruntime %.1e",
              out, len(actors), MERGED, onnx_graph.OPSET, onnx_graph.IR_VERSION, diff)
-    skip = {"format", "actors", "variant", "channels", "grid", "cost", "metrics"}
+    skip = {"format", "actors", "variant", "channels", "layers", "grid", "cost", "metrics"}
     manifest = {
         "format": FORMAT,
         "grid": {"fov_deg": float(grid["fov_deg"]), "range_m": float(grid["range_m"]), "sectors": SECTORS,
@@ -155,6 +155,7 @@ def export(checkpoints, out) -> Path:
                  "builder": onnx_graph.PRODUCER, "onnx": onnx.__version__, "torch": torch.__version__},
         "variant": meta.get("variant"),
         "channels": meta.get("channels"),
+        "layers": meta.get("layers", 2),
         "cost": meta.get("cost"),
         "metrics": meta.get("metrics"),
         "training": {key: value for key, value in meta.items() if key not in skip},

@@ -13,9 +13,9 @@ convolution pads with zeros (Conv's own `pads`) and a constant [C, 5, 5] offset 
 padding and the bias contribute at each position (`border_offset`, summed in float64): the same
 function up to float32 summation order (about 1e-7).
 
-Graph of one actor (DESIGN.md, "ONNX actor files"):
-  grid [N,1,5,5] -> Conv(C, 3x3, zero pads) -> Add(conv1.offset) -> Relu -> Conv(1, 3x3, zero pads)
-  -> Add(conv2.offset) [-> Relu for the `paper` variant] -> Reshape [N,5,5] -> Softmax(axis=1) -> probs
+Graph of one actor with L conv layers (DESIGN.md, "ONNX actor files"; L = 2 for the paper):
+  grid [N,1,5,5] -> Conv(3x3, zero pads) -> Add(conv1.offset) -> Relu -> ... -> Conv(1, 3x3, zero pads)
+  -> Add(convL.offset) [-> Relu for the `paper` variant] -> Reshape [N,5,5] -> Softmax(axis=1) -> probs
 """
 from typing import Sequence
 
@@ -32,7 +32,11 @@ OUTPUT_NAME = "probs"
 BATCH_DIM = "N"
 PRODUCER = "smartbsp.training.onnx_graph"
 PAD_VALUE = 1.0  # the actor pads its input and its hidden layer with 1.0 (training/networks.py)
-WEIGHT_NAMES = ("conv1.weight", "conv1.offset", "conv2.weight", "conv2.offset")
+
+
+def _names(layer: int):
+    """Initializer names of conv layer `layer` (1-based): weight and offset."""
+    return f"conv{layer}.weight", f"conv{layer}.offset"
 
 
 def border_offset(weight: np.ndarray, bias: np.ndarray, pad_value: float = PAD_VALUE) -> np.ndarray:
@@ -52,10 +56,12 @@ def border_offset(weight: np.ndarray, bias: np.ndarray, pad_value: float = PAD_V
 
 
 def actor_weights(actor) -> dict:
-    """A torch Actor as the graphs' float32 weights: w1 [C,1,3,3], o1 [C,5,5], w2 [1,C,3,3], o2 [1,5,5]."""
+    """A torch Actor as the graphs' float32 weights: per layer the weight [C_out, C_in, 3, 3] and
+    the offset [C_out, 5, 5] (bias plus padding), and the variant."""
     sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in actor.state_dict().items()}
-    return {"w1": sd["conv1.weight"], "o1": border_offset(sd["conv1.weight"], sd["conv1.bias"]),
-            "w2": sd["conv2.weight"], "o2": border_offset(sd["conv2.weight"], sd["conv2.bias"]),
+    layers = range(1, actor.layers + 1)
+    return {"weights": [sd[f"conv{i}.weight"] for i in layers],
+            "offsets": [border_offset(sd[f"conv{i}.weight"], sd[f"conv{i}.bias"]) for i in layers],
             "variant": actor.variant}
 
 
@@ -71,33 +77,40 @@ def _model(graph) -> onnx.ModelProto:
     return model
 
 
-def _conv_nodes(final_relu: bool) -> list:
-    """grid -> "logits": zero-padded Conv plus offsets, Relu, zero-padded Conv plus offsets [, Relu];
-    the same nodes for one actor's file and for the merged graph (whose weights are stacked)."""
-    nodes = [
-        helper.make_node("Conv", [INPUT_NAME, "conv1.weight"], ["conv1"], kernel_shape=[3, 3], pads=[1, 1, 1, 1],
-                         name="conv1"),
-        helper.make_node("Add", ["conv1", "conv1.offset"], ["conv1_offset"], name="conv1_offset"),
-        helper.make_node("Relu", ["conv1_offset"], ["hidden"], name="relu1"),
-        helper.make_node("Conv", ["hidden", "conv2.weight"], ["conv2"], kernel_shape=[3, 3], pads=[1, 1, 1, 1],
-                         name="conv2"),
-        helper.make_node("Add", ["conv2", "conv2.offset"], ["conv2_offset" if final_relu else "logits"],
-                         name="conv2_offset"),
-    ]
-    if final_relu:
-        nodes.append(helper.make_node("Relu", ["conv2_offset"], ["logits"], name="relu2"))
+def _conv_nodes(layers: int, final_relu: bool, groups: int = 1) -> list:
+    """grid -> "logits": per layer a zero-padded Conv plus its offset, Relu between layers [and after
+    the last]; the same nodes for one actor's file and, with `groups` = K, for the merged graph."""
+    nodes = []
+    source = INPUT_NAME
+    for i in range(1, layers + 1):
+        weight, offset = _names(i)
+        last = i == layers
+        group = {"group": groups} if i > 1 and groups > 1 else {}
+        nodes.append(helper.make_node("Conv", [source, weight], [f"conv{i}"], kernel_shape=[3, 3],
+                                      pads=[1, 1, 1, 1], name=f"conv{i}", **group))
+        summed = "logits" if last and not final_relu else f"conv{i}_offset"
+        nodes.append(helper.make_node("Add", [f"conv{i}", offset], [summed], name=f"conv{i}_offset"))
+        if not last or final_relu:
+            source = "logits" if last else f"hidden{i}"
+            nodes.append(helper.make_node("Relu", [summed], [source], name=f"relu{i}"))
     return nodes
+
+
+def _initializers(weights: Sequence[np.ndarray], offsets: Sequence[np.ndarray]) -> list:
+    inits = []
+    for i, (w, o) in enumerate(zip(weights, offsets), start=1):
+        inits += [numpy_helper.from_array(w, _names(i)[0]), numpy_helper.from_array(o, _names(i)[1])]
+    return inits
 
 
 def actor_model(weights: dict, name: str = "smartbsp_actor") -> onnx.ModelProto:
     """One actor's ONNX model (the contract's per-actor file) from `actor_weights(actor)`."""
-    final_relu = weights["variant"] == "paper"
-    nodes = _conv_nodes(final_relu)
+    nodes = _conv_nodes(len(weights["weights"]), weights["variant"] == "paper")
     nodes += [
         helper.make_node("Reshape", ["logits", "shape"], ["logits2d"], name="reshape"),
         helper.make_node("Softmax", ["logits2d"], [OUTPUT_NAME], axis=1, name="softmax_rows"),
     ]
-    inits = [numpy_helper.from_array(weights[key], name) for key, name in zip(("w1", "o1", "w2", "o2"), WEIGHT_NAMES)]
+    inits = _initializers(weights["weights"], weights["offsets"])
     inits.append(numpy_helper.from_array(np.array([-1, SECTORS, RINGS], dtype=np.int64), "shape"))
     grid, probs = _io([SECTORS, RINGS])
     return _model(helper.make_graph(nodes, name, [grid], [probs], initializer=inits))
@@ -106,42 +119,34 @@ def actor_model(weights: dict, name: str = "smartbsp_actor") -> onnx.ModelProto:
 def merged_model(weights: Sequence[dict], name: str = "smartbsp_actors") -> onnx.ModelProto:
     """All actors as one graph: grid [N,1,5,5] -> probs [N, K actors, 5 rows, 5 columns].
 
-    Conv(1 -> K*C, zero pads) + offsets -> Relu -> Conv(K*C -> K, zero pads, block-diagonal weights:
-    actor k sees only its own C channels) + offsets [-> Relu] -> Softmax over the rows (axis 2).
-    The zeros of the block-diagonal weights add exact zeros, so each actor computes what its own
-    file computes, with the same convolution kernels: under onnxruntime the merged graph agrees with
-    the files to float32 rounding (about 1e-7 for a 20-channel actor), in one call. A dense-matrix
-    form (Gemm + batched MatMul on the flattened grid) was measured too: 15% faster for 20 channels
-    but 2x slower for 64, and 2-3x less accurate for the trained 64-channel actors (logits up to
-    180), so the convolution form is the one exported.
+    The first Conv maps the grid to all K*C channels (the actors' first layers stacked); every later
+    Conv is grouped (group = K), so actor k's channels see only actor k's channels; the last one
+    gives K logit maps, and Softmax runs over the rows (axis 2). Each actor computes what its own
+    file computes: under onnxruntime the merged graph agrees with the files to float32 rounding
+    (about 1e-7), in one call. Dense forms (Gemm + batched MatMul on the flattened grid, or
+    block-diagonal weights without groups) were measured too and were slower or less accurate.
     """
-    variants = {w["variant"] for w in weights}
-    if len(variants) != 1:
-        raise ValueError(f"actors of different variants cannot be merged: {sorted(variants)}")
-    final_relu = variants.pop() == "paper"
-    k = len(weights)
-    channels = weights[0]["w1"].shape[0]
-    w2 = np.zeros((k, k * channels, 3, 3), dtype=np.float32)
-    for i, w in enumerate(weights):
-        w2[i, i * channels:(i + 1) * channels] = w["w2"][0]
-    nodes = _conv_nodes(final_relu)
+    shapes = {(w["variant"], tuple(x.shape for x in w["weights"])) for w in weights}
+    if len(shapes) != 1:
+        raise ValueError(f"actors of different variants or shapes cannot be merged: {sorted(shapes)}")
+    first = weights[0]
+    layers = len(first["weights"])
+    nodes = _conv_nodes(layers, first["variant"] == "paper", groups=len(weights))
     nodes.append(helper.make_node("Softmax", ["logits"], [OUTPUT_NAME], axis=2, name="softmax_rows"))
-    inits = [
-        numpy_helper.from_array(np.concatenate([w["w1"] for w in weights], axis=0), "conv1.weight"),
-        numpy_helper.from_array(np.concatenate([w["o1"] for w in weights], axis=0), "conv1.offset"),
-        numpy_helper.from_array(w2, "conv2.weight"),
-        numpy_helper.from_array(np.concatenate([w["o2"] for w in weights], axis=0), "conv2.offset"),
-    ]
-    grid, probs = _io([k, SECTORS, RINGS])
-    return _model(helper.make_graph(nodes, name, [grid], [probs], initializer=inits))
+    stacked_w = [np.concatenate([w["weights"][i] for w in weights], axis=0) for i in range(layers)]
+    stacked_o = [np.concatenate([w["offsets"][i] for w in weights], axis=0) for i in range(layers)]
+    grid, probs = _io([len(weights), SECTORS, RINGS])
+    return _model(helper.make_graph(nodes, name, [grid], [probs], initializer=_initializers(stacked_w, stacked_o)))
 
 
 def weights_from_model(model: onnx.ModelProto) -> dict:
     """The weights of an actor file written by `actor_model` (by initializer name), for `merged_model`."""
     inits = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
-    missing = [n for n in WEIGHT_NAMES if n not in inits]
-    if missing:
-        raise ValueError(f"not an actor graph from {PRODUCER}: no initializer {missing}")
+    layers = 0
+    while all(n in inits for n in _names(layers + 1)):
+        layers += 1
+    if layers < 2:
+        raise ValueError(f"not an actor graph from {PRODUCER}: no initializers {list(_names(layers + 1))}")
     variant = "paper" if any(n.op_type == "Relu" and n.output[0] == "logits" for n in model.graph.node) else "linear"
-    w1, o1, w2, o2 = (inits[n] for n in WEIGHT_NAMES)
-    return {"w1": w1, "o1": o1, "w2": w2, "o2": o2, "variant": variant}
+    return {"weights": [inits[_names(i)[0]] for i in range(1, layers + 1)],
+            "offsets": [inits[_names(i)[1]] for i in range(1, layers + 1)], "variant": variant}

@@ -8,7 +8,8 @@ own optimizer would). Per batch:
 1. actor and critic forward (with autograd) on the batch's grids; sample S paths per grid and
    actor from the detached column distributions; their log-probabilities are the "old" ones;
 2. costs from the PathSet tables; advantage = cost - critic estimate, normalised per actor;
-3. `updates` Adam steps on clipped-surrogate + critic MSE (- entropy bonus); the first step reuses
+3. `updates` Adam steps on clipped-surrogate + critic MSE (- entropy bonus, + logit penalty:
+   docs/training.md says why it matters); the first step reuses
    the forward of step 1, which is the same computation.
 
 Every `checkpoint_every` batches the full state (weights, Adam moments, the sampling generator,
@@ -81,7 +82,7 @@ class _Run:
     def __init__(self, cfg: TrainConfig):
         self.cfg = cfg
         init = torch.Generator().manual_seed(_seed_for(cfg.seed, 1))
-        self.actor = ActorBank(cfg.variant, cfg.channels, SECTORS, init)
+        self.actor = ActorBank(cfg.variant, cfg.channels, SECTORS, init, cfg.layers)
         self.critic = CriticBank(cfg.critic_channels, cfg.critic_hidden, SECTORS, init)
         self.params = list(self.actor.parameters()) + list(self.critic.parameters())
         self.optim = torch.optim.Adam(self.params, lr=cfg.lr, fused=True)
@@ -108,7 +109,8 @@ def _batch_step(run: _Run, table: CostTable, grids_t: torch.Tensor, ids: torch.T
     cfg = run.cfg
     x = grids_t[ids]  # [N, 1, 5, 5]
     surrogate = SURROGATE_LOSSES[cfg.surrogate]
-    col_logp = column_log_probs(run.actor.logits(x))  # [N, K, 4, 5]
+    logits = run.actor.logits(x)  # [N, K, 5, 5]
+    col_logp = column_log_probs(logits)  # [N, K, 4, 5]
     value = run.critic(x)  # [N, K]
     choices = sample_choices(col_logp, cfg.samples_per_grid, run.sampler)
     cost = table.costs(ids, path_index(choices))  # [N, K, S]
@@ -117,7 +119,8 @@ def _batch_step(run: _Run, table: CostTable, grids_t: torch.Tensor, ids: torch.T
     advantage = normalise(cost - value.detach().unsqueeze(-1))
     for update in range(cfg.updates):
         if update > 0:
-            col_logp = column_log_probs(run.actor.logits(x))
+            logits = run.actor.logits(x)
+            col_logp = column_log_probs(logits)
             value = run.critic(x)
             logp = path_log_prob(col_logp, choices)
         ratio = torch.exp(logp - old_logp)
@@ -126,6 +129,8 @@ def _batch_step(run: _Run, table: CostTable, grids_t: torch.Tensor, ids: torch.T
         loss = actor_loss + critic_loss
         if cfg.entropy_coef > 0.0:
             loss = loss - cfg.entropy_coef * column_entropy(col_logp).mean() * SECTORS
+        if cfg.logit_penalty > 0.0:
+            loss = loss + cfg.logit_penalty * logits.pow(2).mean() * SECTORS
         run.optim.zero_grad(set_to_none=True)
         loss.backward()
         run.optim.step()

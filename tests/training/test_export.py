@@ -35,14 +35,18 @@ def _torch(actor, x):
         return actor(torch.from_numpy(x)).numpy()
 
 
-def _actors(variant, seed):
+ARCHITECTURES = [("paper", 2), ("linear", 2), ("linear", 3)]  # (variant, conv layers)
+
+
+def _actors(architecture, seed, channels=20):
+    variant, layers = architecture
     torch.manual_seed(seed)
-    return [Actor(variant) for _ in range(5)]
+    return [Actor(variant, channels, layers) for _ in range(5)]
 
 
-@pytest.fixture(scope="module", params=["paper", "linear"])
+@pytest.fixture(scope="module", params=ARCHITECTURES, ids=lambda a: f"{a[0]}-{a[1]}")
 def exported(request, tmp_path_factory):
-    root = tmp_path_factory.mktemp(f"export-{request.param}")
+    root = tmp_path_factory.mktemp(f"export-{request.param[0]}-{request.param[1]}")
     actors = _actors(request.param, 11)
     meta = {"grid": SPEC.to_dict(), "cost": {"dist": 10.0}, "metrics": {"heldout": 0.5}, "config": {"seed": 7}}
     save_actors(root / "ck", actors, meta)
@@ -80,17 +84,17 @@ def test_manifest(exported):
         assert a["sha256"] == sha256_of(models / a["path"])
         assert a["source"]["sha256"] == sha256_of(ck / a["source"]["path"])
     assert doc["merged"]["sha256"] == sha256_of(models / "merged.onnx")
-    assert doc["variant"] == actors[0].variant and doc["channels"] == 20
+    assert doc["variant"] == actors[0].variant and doc["channels"] == 20 and doc["layers"] == actors[0].layers
     assert doc["cost"] == {"dist": 10.0} and doc["metrics"] == {"heldout": 0.5}
     assert doc["training"]["config"] == {"seed": 7}
     assert doc["source"]["checkpoint_json_sha256"] == sha256_of(ck / "checkpoint.json")
     assert doc["export_check"]["max_abs_diff_torch_onnxruntime"] <= 1e-6
 
 
-@pytest.mark.parametrize("variant", ["paper", "linear"])
-def test_helper_graph_equals_torch_actor(variant):
+@pytest.mark.parametrize("architecture", ARCHITECTURES + [("paper", 4)])
+def test_helper_graph_equals_torch_actor(architecture):
     x = _grids()
-    actors = _actors(variant, 5)
+    actors = _actors(architecture, 5, channels=12)
     for actor in actors[:2]:
         got = _session(onnx_graph.actor_model(onnx_graph.actor_weights(actor)).SerializeToString()).run(
             None, {"grid": x})[0]
@@ -120,9 +124,9 @@ def test_no_pad_nodes_for_tensorrt(exported):
         assert "Pad" not in ops and ops <= {"Conv", "Add", "Relu", "Reshape", "Softmax"}
 
 
-@pytest.mark.parametrize("variant", ["paper", "linear"])
-def test_helper_graph_equals_legacy_exporter(variant):
-    actor = _actors(variant, 9)[0].eval()
+@pytest.mark.parametrize("architecture", ARCHITECTURES)
+def test_helper_graph_equals_legacy_exporter(architecture):
+    actor = _actors(architecture, 9)[0].eval()
     buf = io.BytesIO()
     try:
         with warnings.catch_warnings():
