@@ -82,7 +82,7 @@ def main(argv=None) -> int:
                  cmd_bench.planner_pipeline("exact (625 paths)", None, spec),
                  cmd_bench.actors_pipeline("onnxruntime actors only", onnx_actors, spec, scans),
                  cmd_bench.actors_pipeline("pytorch actors only", eager, spec, scans)]
-    results = [cmd_bench.measure_pipeline(p, scans, args.cycles) for p in pipelines]
+    results = cmd_bench.measure(pipelines, scans, args.cycles)
     log.info("models %s; PyTorch %s (torch %s, 1 thread)", onnx_actors.folder, source, torch.__version__)
     cmd_bench.report(results, "onnxruntime", args.cycles)
     if args.json:

@@ -31,6 +31,7 @@ ANGLE_MIN = -math.pi
 ANGLE_INCREMENT = 2.0 * math.pi / BEAMS
 GOAL = (6.0, 0.8)
 WARMUP = 300
+BLOCK = 250  # cycles per pipeline turn in `measure`
 
 
 def make_scans(n: int, seed: int = 0, beams: int = BEAMS) -> np.ndarray:
@@ -76,23 +77,31 @@ class Latency:
                 "mean_us": self.mean_us, "max_us": self.max_us, "sources": dict(self.sources)}
 
 
-def measure(name: str, cycle: Callable, scans: np.ndarray, cycles: int, warmup: int = WARMUP,
-            sources: Optional[Callable[[], Dict[str, int]]] = None) -> Latency:
-    """Time `cycle(ranges)` over `cycles` cycles, scans taken in turn, after `warmup` untimed ones."""
+def measure(pipelines: Sequence[tuple], scans: np.ndarray, cycles: int, warmup: int = WARMUP,
+            block: int = BLOCK) -> List[Latency]:
+    """Time each pipeline (name, cycle(ranges), source counts or None) over `cycles` cycles, after
+    `warmup` untimed ones. The pipelines take turns in blocks of `block` cycles, so a slow spell of
+    a shared machine hits them all alike and their ratios stay fair, while within a block each one
+    runs with its own data in the caches, as it would alone on the car."""
     for i in range(warmup):
-        cycle(scans[i % len(scans)])
-    before = dict(sources()) if sources else {}
-    times = np.empty(cycles)
+        for _, cycle, _ in pipelines:
+            cycle(scans[i % len(scans)])
+    before = [dict(sources()) if sources else {} for _, _, sources in pipelines]
+    times = np.empty((len(pipelines), cycles))
     clock = time.perf_counter
-    for i in range(cycles):
-        ranges = scans[i % len(scans)]
-        t0 = clock()
-        cycle(ranges)
-        times[i] = clock() - t0
-    counts = {k: v - before.get(k, 0) for k, v in sources().items()} if sources else {}
-    us = times * 1e6
-    return Latency(name, cycles, float(np.percentile(us, 50)), float(np.percentile(us, 99)), float(us.mean()),
-                   float(us.max()), counts)
+    for lo in range(0, cycles, block):
+        for j, (_, cycle, _) in enumerate(pipelines):
+            for i in range(lo, min(lo + block, cycles)):
+                ranges = scans[i % len(scans)]
+                t0 = clock()
+                cycle(ranges)
+                times[j, i] = clock() - t0
+    results = []
+    for (name, _, sources), was, us in zip(pipelines, before, times * 1e6):
+        counts = {k: v - was.get(k, 0) for k, v in sources().items()} if sources else {}
+        results.append(Latency(name, cycles, float(np.percentile(us, 50)), float(np.percentile(us, 99)),
+                               float(us.mean()), float(us.max()), counts))
+    return results
 
 
 def planner_pipeline(name: str, actors, spec) -> tuple:
@@ -103,22 +112,15 @@ def planner_pipeline(name: str, actors, spec) -> tuple:
     return name, (lambda ranges: plan_cycle(planner, ranges)), (lambda: planner.stats.by_source)
 
 
-def measure_pipeline(pipeline, scans: np.ndarray, cycles: int) -> Latency:
-    name, cycle, sources = pipeline
-    return measure(name, cycle, scans, cycles, sources=sources)
-
-
 def actors_pipeline(name: str, actors, spec, scans: np.ndarray) -> tuple:
     """(name, cycle, None): the actors' call alone, on the scans' grids in turn (binned beforehand)."""
     from smartbsp.grid import bin_scan
 
     grids = [bin_scan(r, ANGLE_MIN, ANGLE_INCREMENT, spec)[None] for r in scans]
-    state = {"i": 0}
+    base, stride = scans.ctypes.data, scans.strides[0]
 
-    def cycle(ranges):  # the ranges are those of grids[i]: measure() walks the scans in the same order
-        i = state["i"]
-        state["i"] = (i + 1) % len(grids)
-        return actors.probs(grids[i])
+    def cycle(ranges):  # `ranges` is a row of `scans`: its address gives its grid
+        return actors.probs(grids[(ranges.ctypes.data - base) // stride])
 
     return name, cycle, None
 
@@ -194,9 +196,8 @@ def run(args) -> int:
     spec = GridSpec()
     actors = load_actors(args.models or DEFAULT_MODELS, spec, providers=args.providers.split(","))
     scans = make_scans(args.scans, args.seed)
-    results = [measure_pipeline(planner_pipeline("onnxruntime", actors, spec), scans, args.cycles),
-               measure_pipeline(planner_pipeline("exact (625 paths)", None, spec), scans, args.cycles),
-               measure_pipeline(actors_pipeline("onnxruntime actors only", actors, spec, scans), scans, args.cycles)]
+    results = measure([planner_pipeline("onnxruntime", actors, spec), planner_pipeline("exact (625 paths)", None, spec),
+                       actors_pipeline("onnxruntime actors only", actors, spec, scans)], scans, args.cycles)
     report(results, "onnxruntime", args.cycles)
     if args.json:
         from smartbsp.files import write_json_atomic

@@ -85,21 +85,24 @@ def _raster_shape(radius: float):
 
 
 def _raster_index(points: np.ndarray, radius: float) -> np.ndarray:
-    """Flat raster cells of the points ahead (x >= 0) within `radius`; the others are not near."""
+    """Flat raster cells of the points ahead (x >= 0) within `radius` (repeats kept: they are
+    harmless to a lookup and cheaper than `np.unique`); the other points are not near."""
     nx, ny = _raster_shape(radius)
     with np.errstate(invalid="ignore"):
         points = points[(points[:, 0] >= 0.0) & (points[:, 0] ** 2 + points[:, 1] ** 2 <= radius * radius)]
-    ix = np.minimum((points[:, 0] / NEAR_RASTER_M).astype(np.int64), nx - 1)
-    iy = np.clip(((points[:, 1] + radius) / NEAR_RASTER_M).astype(np.int64), 0, ny - 1)
-    return np.unique(ix * ny + iy)
+    # the filter keeps 0 <= x <= radius and |y| <= radius: both indices are >= 0
+    ix = np.minimum((points[:, 0] * (1.0 / NEAR_RASTER_M)).astype(np.int64), nx - 1)
+    iy = np.minimum(((points[:, 1] + radius) * (1.0 / NEAR_RASTER_M)).astype(np.int64), ny - 1)
+    return ix * ny + iy
 
 
 def _near_table(paths: np.ndarray, radius: float, clearance: float) -> np.ndarray:
-    """[625, cells] whether a point anywhere in a raster cell could lie within `clearance` of a
-    sample of each path [625, S, 2]: the cell centre within clearance plus its half-diagonal."""
+    """[cells, 625] whether a point anywhere in a raster cell could lie within `clearance` of a
+    sample of each path [625, S, 2]: the cell centre within clearance plus its half-diagonal.
+    Cells are rows, so a cycle's lookup gathers a few contiguous rows."""
     nx, ny = _raster_shape(radius)
     if clearance <= 0.0:
-        return np.zeros((len(paths), nx * ny), dtype=bool)
+        return np.zeros((nx * ny, len(paths)), dtype=bool)
     cx = (np.arange(nx) + 0.5) * NEAR_RASTER_M
     cy = (np.arange(ny) + 0.5) * NEAR_RASTER_M - radius
     centres = np.stack(np.meshgrid(cx, cy, indexing="ij"), axis=-1).reshape(-1, 2)
@@ -109,10 +112,10 @@ def _near_table(paths: np.ndarray, radius: float, clearance: float) -> np.ndarra
     # the B-spline's local support makes many paths share their first samples: score each once
     unique, inverse = np.unique(np.round(paths[owner, which], 12), axis=0, return_inverse=True)
     hit = (((unique[:, None, :] - centres[None, :, :]) ** 2).sum(axis=-1) <= reach * reach)[inverse.reshape(-1)]
-    table = np.zeros((len(paths), nx * ny), dtype=bool)
+    table = np.zeros((nx * ny, len(paths)), dtype=bool)
     bounds = np.searchsorted(owner, np.arange(len(paths) + 1))
     for i in range(len(paths)):
-        table[i] = hit[bounds[i]:bounds[i + 1]].any(axis=0)
+        table[:, i] = hit[bounds[i]:bounds[i + 1]].any(axis=0)
     table.setflags(write=False)
     return table
 
@@ -139,7 +142,7 @@ class Planner:
         # the direct path: six evenly spaced control points on the segment to the goal
         self._line_ctrl = np.linspace(0.0, 1.0, 6)
         self._line_path = bspline.sampling_matrices(config.samples)[1] @ self._line_ctrl
-        self._sector_angles = config.spec.sector_centers_rad
+        self._sector_angles = [float(a) for a in config.spec.sector_centers_rad]
         # points ahead closer than this are "near": checked against the paths themselves
         self._near_radius = config.spec.inner_radius + config.near_clearance_m
         self._near_table = near_table_for(self.paths, self._near_radius, config.near_clearance_m)
@@ -148,7 +151,8 @@ class Planner:
         """The actor whose normalized target is nearest the goal's direction (clamped to the fov)."""
         half = self.config.spec.half_fov_rad
         bearing = min(max(math.atan2(goal_body[1], goal_body[0]), -half), half)
-        return int(np.argmin(np.abs(self._sector_angles - bearing)))
+        angles = self._sector_angles
+        return min(range(len(angles)), key=lambda k: abs(angles[k] - bearing))  # first on a tie
 
     def _direct(self, goal_body, grid, safety_stop) -> Plan:
         gx, gy = float(goal_body[0]), float(goal_body[1])
@@ -173,16 +177,16 @@ class Planner:
     def plan(self, points_body, goal_body) -> Plan:
         """Plan one cycle from scan points [N, 2] and the goal (x, y), both in the planning frame."""
         points = np.asarray(points_body, dtype=np.float64).reshape(-1, 2)
+        cfg = self.config
         r, theta = polar(points)
-        grid = bin_polar(r, theta, self.config.spec)
+        grid = bin_polar(r, theta, cfg.spec)
         x, y = points[:, 0], points[:, 1]
         with np.errstate(invalid="ignore"):  # NaN compares False: non-finite points drop out
             ahead = x >= 0.0
             # any point in the field of view within range, the inner radius included, is observed
-            observed = bool(((r <= self.config.spec.range_m) & (np.abs(theta) <= self.config.spec.half_fov_rad)).any())
-            safety_stop = bool((ahead & (x <= self.config.stop_length)
-                                & (np.abs(y) <= self.config.stop_zone_half_width_m)).any())
-            near = points[ahead & (r <= self._near_radius)] if self.config.near_clearance_m > 0 else points[:0]
+            observed = bool(((r <= cfg.spec.range_m) & (np.abs(theta) <= cfg.spec.half_fov_rad)).any())
+            safety_stop = bool((ahead & (x <= cfg.stop_length) & (np.abs(y) <= cfg.stop_zone_half_width_m)).any())
+            near = points[ahead & (r <= self._near_radius)] if cfg.near_clearance_m > 0 else points[:0]
         plan = None if observed else self._direct(goal_body, grid, safety_stop)
         if plan is None or self._passes_near(plan.path[None], near)[0]:
             # something in view, or beside the car where the straight line to the goal would sweep
@@ -192,15 +196,17 @@ class Planner:
         self.stats.by_source[plan.source] += 1
         return plan
 
-    def near_collisions(self, near: np.ndarray, index=None) -> np.ndarray:
-        """[len(index)] (default all 625) whether each path passes within the clearance of a near point.
+    def near_collisions(self, near: np.ndarray) -> np.ndarray:
+        """[625] whether each path passes within the clearance of a near point [K, 2].
 
         Conservative by at most two raster half-diagonals (2.8 cm): near points are looked up in a
         2 cm raster whose cells each path's table marks when any point of the cell could be within
         the clearance of one of its samples, so a cycle costs a table lookup, not a distance matrix.
         """
-        hits = self._near_table[:, _raster_index(near, self._near_radius)].any(axis=1)
-        return hits if index is None else hits[np.asarray(index)]
+        cells = _raster_index(near, self._near_radius)
+        if len(cells) == 0:
+            return np.zeros(self._near_table.shape[1], dtype=bool)
+        return np.logical_or.reduce(self._near_table[cells], axis=0)
 
     def _passes_near(self, samples: np.ndarray, near: np.ndarray) -> np.ndarray:
         """[K] whether any of the samples [K, S, 2] of each path lies within the clearance of a point."""
@@ -212,12 +218,13 @@ class Planner:
     def _plan_grid(self, grid, goal_body, safety_stop, near) -> Plan:
         nearest = self.nearest_actor(goal_body)
         occupied = grid.reshape(SECTORS * RINGS) < 0.5
+        near_hits = self.near_collisions(near) if len(near) else None  # [625], once per cycle
         if self.actors is not None:
             probs = self.actors.probs(grid[None])[0]  # [5 actors, 5, 5]
             index = choice_index(probs_to_choices(probs))  # [5]
             collides = (self.paths.footprint[index] & occupied).any(axis=1)
-            if len(near):
-                collides |= self.near_collisions(near, index)
+            if near_hits is not None:
+                collides |= near_hits[index]
             if not collides[nearest]:
                 return self._plan_from("actor", nearest, nearest, index[nearest], False, grid, safety_stop)
             if not collides.all():
@@ -227,6 +234,6 @@ class Planner:
                 return self._plan_from("fallback_target", nearest, k, index[k], False, grid, safety_stop)
             if not self.config.exact_fallback:
                 return self._plan_from("blocked", nearest, nearest, index[nearest], True, grid, safety_stop)
-        best = self.paths.optimal(grid[None], nearest, self.near_collisions(near)[None] if len(near) else None)
+        best = self.paths.optimal(grid[None], nearest, None if near_hits is None else near_hits[None])
         source = "blocked" if best.collides[0] else "exact" if self.actors is None else "exact_fallback"
         return self._plan_from(source, nearest, nearest, int(best.index[0]), bool(best.collides[0]), grid, safety_stop)

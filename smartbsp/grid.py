@@ -9,6 +9,7 @@ outer ring, one exactly on the border between two sectors to the sector on its r
 row index). The outer edges are closed: r == R is in ring 4, angle == -fov/2 in row 4. Borders are
 compared with a tolerance of 1e-9 (relative to a cell's size) so that rounding does not decide.
 """
+import functools
 import math
 from dataclasses import dataclass
 
@@ -114,10 +115,9 @@ def cell_of_polar(r: np.ndarray, theta: np.ndarray, spec: GridSpec):
     with np.errstate(invalid="ignore"):  # NaN compares False, so non-finite points drop out
         inside = (r >= w * (1.0 - _BORDER_EPS)) & (r <= spec.range_m * (1.0 + _BORDER_EPS))
         inside &= np.abs(theta) <= half + sw * _BORDER_EPS
-    keep = np.flatnonzero(inside)
     # both quotients are >= -eps here, so truncation toward zero is the floor of the border rule
-    col = np.maximum((r[keep] * (1.0 / w) + _BORDER_EPS).astype(np.int64) - 1, 0)
-    row = ((half - theta[keep]) * (1.0 / sw) + _BORDER_EPS).astype(np.int64)
+    col = np.maximum((r[inside] * (1.0 / w) + _BORDER_EPS).astype(np.int64) - 1, 0)
+    row = ((half - theta[inside]) * (1.0 / sw) + _BORDER_EPS).astype(np.int64)
     return np.minimum(row, SECTORS - 1), np.minimum(col, RINGS - 1), inside
 
 
@@ -133,7 +133,7 @@ def bin_polar(r: np.ndarray, theta: np.ndarray, spec: GridSpec = GridSpec()) -> 
     occupied = (counts >= spec.min_points).reshape(SECTORS, RINGS)
     if spec.shadow:
         occupied = np.logical_or.accumulate(occupied, axis=1)
-    return (1.0 - occupied).astype(np.float32)
+    return (~occupied).astype(np.float32)
 
 
 def bin_points(points: np.ndarray, spec: GridSpec = GridSpec()) -> np.ndarray:
@@ -147,8 +147,16 @@ def scan_to_points(ranges, angle_min: float, angle_increment: float) -> np.ndarr
     Non-finite ranges stay non-finite points, which `bin_points` skips.
     """
     r = np.asarray(ranges, dtype=np.float64).reshape(-1)
-    angles = angle_min + angle_increment * np.arange(r.size, dtype=np.float64)
-    return np.stack([r * np.cos(angles), r * np.sin(angles)], axis=1)
+    return r[:, None] * _beam_directions(float(angle_min), float(angle_increment), r.size)
+
+
+@functools.lru_cache(maxsize=8)
+def _beam_directions(angle_min: float, angle_increment: float, beams: int) -> np.ndarray:
+    """[beams, 2] unit vectors of a scan's beams: a driver's or the twin's scans repeat their angles."""
+    angles = angle_min + angle_increment * np.arange(beams, dtype=np.float64)
+    directions = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    directions.setflags(write=False)
+    return directions
 
 
 def bin_scan(ranges, angle_min: float, angle_increment: float, spec: GridSpec = GridSpec()) -> np.ndarray:

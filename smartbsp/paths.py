@@ -22,10 +22,12 @@ def all_choices() -> np.ndarray:
     return np.stack([(idx // SECTORS ** (3 - j)) % SECTORS for j in range(RINGS - 1)], axis=1)
 
 
+_PLACE = SECTORS ** np.arange(RINGS - 2, -1, -1, dtype=np.int64)  # ring 1 most significant
+
+
 def choice_index(choices: np.ndarray) -> np.ndarray:
     """Path index of sector rows [..., 4] (inverse of `all_choices`)."""
-    c = np.asarray(choices, dtype=np.int64)
-    return c @ (SECTORS ** np.arange(RINGS - 2, -1, -1, dtype=np.int64))
+    return np.asarray(choices, dtype=np.int64) @ _PLACE
 
 
 def probs_to_choices(probs: np.ndarray) -> np.ndarray:
