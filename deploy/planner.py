@@ -146,6 +146,8 @@ class Planner:
         # points ahead closer than this are "near": checked against the paths themselves
         self._near_radius = config.spec.inner_radius + config.near_clearance_m
         self._near_table = near_table_for(self.paths, self._near_radius, config.near_clearance_m)
+        # every point the stop zone or the near-field check can concern lies ahead within this
+        self._close_radius = max(self._near_radius, math.hypot(config.stop_length, config.stop_zone_half_width_m))
 
     def nearest_actor(self, goal_body) -> int:
         """The actor whose normalized target is nearest the goal's direction (clamped to the fov)."""
@@ -180,13 +182,14 @@ class Planner:
         cfg = self.config
         r, theta = polar(points)
         grid = bin_polar(r, theta, cfg.spec)
-        x, y = points[:, 0], points[:, 1]
         with np.errstate(invalid="ignore"):  # NaN compares False: non-finite points drop out
-            ahead = x >= 0.0
             # any point in the field of view within range, the inner radius included, is observed
-            observed = bool(((r <= cfg.spec.range_m) & (np.abs(theta) <= cfg.spec.half_fov_rad)).any())
-            safety_stop = bool((ahead & (x <= cfg.stop_length) & (np.abs(y) <= cfg.stop_zone_half_width_m)).any())
-            near = points[ahead & (r <= self._near_radius)] if cfg.near_clearance_m > 0 else points[:0]
+            observed = bool(grid.min() < 0.5) or bool(
+                ((r <= cfg.spec.range_m) & (np.abs(theta) <= cfg.spec.half_fov_rad)).any())
+            is_close = (points[:, 0] >= 0.0) & (r <= self._close_radius)  # few points, usually none
+            close, close_r = points[is_close], r[is_close]
+        safety_stop = bool(((close[:, 0] <= cfg.stop_length) & (np.abs(close[:, 1]) <= cfg.stop_zone_half_width_m)).any())
+        near = close[close_r <= self._near_radius] if cfg.near_clearance_m > 0 else close[:0]
         plan = None if observed else self._direct(goal_body, grid, safety_stop)
         if plan is None or self._passes_near(plan.path[None], near)[0]:
             # something in view, or beside the car where the straight line to the goal would sweep
