@@ -24,6 +24,7 @@ import copy
 import dataclasses
 import logging
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable, List, Optional, Sequence, Tuple
 
@@ -280,10 +281,22 @@ def exhaustive(reference: Callable, runtime, batch: int = 1 << 16, stop: int = N
         from tqdm import tqdm
 
         bar = tqdm(total=stop, unit="grid", unit_scale=True, desc="2^25 grids", smoothing=0.1)
+    def reference_batch(start):
+        grids = binary_grids(start, min(start + batch, stop))
+        return grids, reference(grids)
+
+    starts = range(0, stop, batch)
+    # PyTorch works on the next batch in a thread while onnxruntime runs this one: both release
+    # the GIL, so the two halves of the check use two cores
+    pool = ThreadPoolExecutor(max_workers=1)
+    torch_threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # one core for PyTorch, the other for onnxruntime (one intra-op thread)
+    pending = pool.submit(reference_batch, starts[0]) if len(starts) else None
     try:
-        for start in range(0, stop, batch):
-            grids = binary_grids(start, min(start + batch, stop))
-            ref = reference(grids)
+        for n, start in enumerate(starts):
+            grids, ref = pending.result()
+            if n + 1 < len(starts):
+                pending = pool.submit(reference_batch, starts[n + 1])
             got = np.concatenate([runtime.probs(grids[i:i + ORT_CHUNK]) for i in range(0, len(grids), ORT_CHUNK)])
             g, found = graph_figures(grids, ref, got, "merged", start, tie_tol)
             figures.grids += len(grids)
@@ -303,6 +316,8 @@ def exhaustive(reference: Callable, runtime, batch: int = 1 << 16, stop: int = N
                 bar.set_postfix(diff=f"{figures.max_abs_diff:.1e}", argmax=figures.argmax_mismatch_grids,
                                 ties=figures.tie_grids)
     finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        torch.set_num_threads(torch_threads)
         if bar is not None:
             bar.close()
     figures.seconds = time.perf_counter() - t0
