@@ -72,7 +72,7 @@ class ClosedLoopConfig:
     stuck_time_s: float = 10.0
     stuck_progress_m: float = 0.05
     max_sim_time_s: Optional[float] = None  # cap below the world's time_limit (ends as "timeout")
-    inflation_m: float = 0.0  # the planner's path collision inflation (PlannerConfig.inflation)
+    inflation_m: float = PlannerConfig.inflation  # the planner's path collision inflation
     speed_mps: Optional[float] = None  # tracker speed; None: the tracker's default (0.3 m/s)
     lookahead_m: Optional[float] = None  # tracker look-ahead; None: the tracker's default
     realtime_gui: bool = True  # with gui, pace the loop at real time so it can be watched

@@ -43,11 +43,14 @@ class World:
         self.frozen = False
         self.stamp = 0.0
         self.min_clearance = math.inf
+        self.travelled = 0.0  # path length of the car, forward or back
         self.lock = threading.Lock()
 
     def board(self, command, now):
         with self.lock:
+            before = (self.model.x, self.model.y)
             status = self.model(command, now)
+            self.travelled += math.hypot(self.model.x - before[0], self.model.y - before[1])
             d = math.hypot(self.model.x - OBSTACLE[0], self.model.y - OBSTACLE[1]) - OBSTACLE[2]
             self.min_clearance = min(self.min_clearance, d)
             return status
@@ -104,10 +107,10 @@ def test_silent_lidar_stops_the_car(rig):
                    NavigatorConfig(planning_origin_m=OFFSET))
     timer.join()
     assert result.outcome == "time_limit"
-    stopped_at = world.model.x
-    # 1 s at 0.3 m/s, then at most the emulator's 0.3 s stall watchdog plus the navigator's 0.5 s
-    # scan timeout (and 0.1 m for start-up and braking) before the stop
-    assert 0.1 < stopped_at < 0.3 * (1.0 + 0.3 + 0.5) + 0.1
+    # 1 s at up to 0.3 m/s (forward, or backing away from the post), then at most the emulator's
+    # 0.3 s stall watchdog plus the navigator's 0.5 s scan timeout (and 0.1 m for start-up and
+    # braking) before the stop
+    assert 0.1 < world.travelled < 0.3 * (1.0 + 0.3 + 0.5) + 0.1
     tail = [c for c in board.velocity_log if c.stamp > board.velocity_log[-1].stamp - 1.0]
     assert tail and all(c.vx == 0.0 and c.yaw_rate == 0.0 for c in tail)
 
@@ -124,5 +127,5 @@ def test_an_exception_in_the_loop_stops_the_car_first(rig):
     with pytest.raises(RuntimeError, match="planner crashed"):
         drive(bridge, scans, Failing(None), build_tracker("pid", 0.3, JETRACER), (5.0, 0.0),
               DriveConfig(time_limit_s=10.0, lidar_offset_m=OFFSET), NavigatorConfig(planning_origin_m=OFFSET))
-    assert world.model.x > 0.0  # it was driving
+    assert world.travelled > 0.0  # it was driving
     assert_stopped(board)

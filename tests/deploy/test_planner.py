@@ -32,7 +32,25 @@ def radial_index(k):
 
 @pytest.fixture
 def planner():
-    return Planner(RadialActors())
+    # cell-exact collisions, so each hand-made grid's free paths are the ones counted in its test
+    return Planner(RadialActors(), PlannerConfig(inflation=0.0))
+
+
+def test_default_inflation_blocks_paths_grazing_an_occupied_cell():
+    """A path whose samples stay out of an occupied cell but pass within 0.05 m of it collides by
+    default: the margin the cells alone do not give the car."""
+    exact = Planner(None, PlannerConfig(inflation=0.0))
+    inflated = Planner(None)
+    assert inflated.config.inflation == 0.05
+    grid = bin_points(CENTRES[2, 0][None])  # the centre of ring 0 straight ahead
+    free_exact = ~exact.paths.collisions(grid[None])[0]
+    free_inflated = ~inflated.paths.collisions(grid[None])[0]
+    assert free_exact.sum() > 0 and free_inflated.sum() == 0 and not (free_inflated & ~free_exact).any()
+    # the free paths of the cell-exact check all pass within 0.05 m of the occupied cell
+    from smartbsp.grid import distance_to_cells
+    for i in np.flatnonzero(free_exact)[:20]:
+        d = distance_to_cells(exact.paths.points[i], SPEC)[:, 2 * 5 + 0]
+        assert 0.0 < d.min() <= 0.05
 
 
 def test_nothing_observed_heads_straight_for_goal(planner):
@@ -119,7 +137,9 @@ def test_a_point_too_close_for_the_grid_rules_out_the_direct_path(planner):
 
 
 def test_paths_passing_a_point_too_near_for_the_grid_collide():
-    planner = Planner(None)
+    # cell-exact grid collisions: with the default inflation the point's ring-0 cell alone blocks
+    # every path, and this test is about the near-field check
+    planner = Planner(None, PlannerConfig(inflation=0.0))
     near = np.array([[0.6, -0.09]])  # inside the near radius, just right of the straight start
     hits = planner.near_collisions(near)
     # brute force over every sample of every path: the raster lookup never misses a pass within the
@@ -136,7 +156,7 @@ def test_paths_passing_a_point_too_near_for_the_grid_collide():
     clearance = planner.config.near_clearance_m
     plan = planner.plan(near, (1.0, -2.0))  # the goal is on the point's side
     assert plan.ok and np.linalg.norm(plan.path - near[0], axis=1).min() > clearance
-    off = Planner(None, PlannerConfig(near_clearance_m=0.0))
+    off = Planner(None, PlannerConfig(near_clearance_m=0.0, inflation=0.0))
     assert np.linalg.norm(off.plan(near, (1.0, -2.0)).path - near[0], axis=1).min() < clearance
     # behind the LiDAR or beyond the near radius: not near, so the unchecked optimum comes back
     for other in ([[-0.3, -0.12]], [[2.0, -2.0]]):
