@@ -45,6 +45,7 @@ class DriveResult:
     blocked: int
     link_outage_ticks: int
     final_pose: Sequence[float]
+    recoveries: int = 0  # times the navigator backed up after a stop with no free path
 
 
 def goal_in_odometry_frame(start_pose: Sequence[float], goal_rel: Sequence[float]) -> np.ndarray:
@@ -110,7 +111,7 @@ def drive(bridge, scans, planner, tracker, goal_rel: Sequence[float], config: Dr
             sleep(max(0.0, next_tick - clock()))
         stats = planner.stats
         return DriveResult(outcome, clock() - t0, distance, nav.replans, stats.fallbacks, stats.safety_stops,
-                           blocked, outages, tuple(float(v) for v in pose))
+                           blocked, outages, tuple(float(v) for v in pose), nav.recoveries)
     finally:
         bridge.stop()
 
@@ -123,6 +124,7 @@ def lidar_offset_for(vehicle) -> tuple:
 def describe(result: DriveResult) -> str:
     return (f"{result.outcome} after {result.time_s:.1f} s, {result.distance_m:.2f} m driven, "
             f"{result.replans} replans, {result.fallbacks} fallbacks, {result.safety_stops} safety stops, "
-            f"{result.blocked} blocked, {result.link_outage_ticks} ticks with the motor link down; "
+            f"{result.blocked} blocked, {result.recoveries} recoveries, "
+            f"{result.link_outage_ticks} ticks with the motor link down; "
             f"final pose {result.final_pose[0]:.2f}, {result.final_pose[1]:.2f}, "
             f"{math.degrees(result.final_pose[2]):.0f} deg")

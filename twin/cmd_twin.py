@@ -129,12 +129,14 @@ def _config(args) -> ClosedLoopConfig:
 # One run
 
 
-def write_run(result: RunResult, out_dir: str) -> Dict[str, Any]:
-    """result.json and path.png in `out_dir`, both written atomically; returns the JSON dict."""
+def write_run(result: RunResult, out_dir: str, extra: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
+    """result.json (`result.to_json()`, then the keys of `extra`) and path.png in `out_dir`, both
+    written atomically; returns the JSON dict."""
     from twin.plot import plot_run
 
     os.makedirs(out_dir, exist_ok=True)
     data = result.to_json()
+    data.update(extra or {})
     plot_run(result, os.path.join(out_dir, "path.png"))
     write_json_atomic(os.path.join(out_dir, "result.json"), data)  # last: its presence means "finished"
     return data

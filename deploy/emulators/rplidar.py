@@ -6,6 +6,12 @@ return) at body-frame angles (rad, REP-103, counter-clockwise), and the ``stamp`
 simulation step they belong to. The emulator's watchdog: when ``stamp`` has not advanced for
 ``watchdog_s`` (1 s; the simulation stalled) it stops sending samples rather than replay a stale
 world to the car, and resumes when the stamp moves again.
+
+By default the callback is sampled once per revolution, at its start. With ``live=True`` it is
+sampled for every batch of samples sent (every few milliseconds), so each sample carries the
+state of the moment it goes out, as the real sensor's spinning head measures each one in turn
+(the twin's hardware-in-the-loop run uses this: a moving car then sees the scan distortion and
+age the real one sees, not a whole revolution's worth of extra delay).
 """
 import logging
 import math
@@ -65,6 +71,7 @@ class EmulatedRPLidar(EmulatedDevice):
         mount_yaw_rad: float = 0.0,
         quality: int = 47,
         clock: Callable[[], float] = time.monotonic,
+        live: bool = False,
     ):
         super().__init__()
         if samples_per_rev < 2 or not rev_hz > 0 or not watchdog_s > 0:
@@ -91,6 +98,8 @@ class EmulatedRPLidar(EmulatedDevice):
         self._state = None  # type: Optional[LidarState]
         self._stamp_changed = 0.0
         self._rev_ranges = None
+        self.live = live
+        self._nearest = None  # type: Optional[tuple]  # live: (angles object, slot -> ray index)
 
     def _release(self) -> None:
         self.link.close()
@@ -134,7 +143,8 @@ class EmulatedRPLidar(EmulatedDevice):
                 out += encode_descriptor(3, MODE_SINGLE, TYPE_HEALTH) + encode_health(self.health)
 
     def _revolution(self, now: float) -> None:
-        """Sample the state callback at the start of each revolution: distance per sample slot."""
+        """Sample the state callback (at the start of each revolution; live: for every batch of
+        samples): distance per sample slot."""
         state = self.scan_fn(now)
         if self._state is None or state.stamp != self._state.stamp:
             self._stamp_changed = now
@@ -148,13 +158,20 @@ class EmulatedRPLidar(EmulatedDevice):
         if len(angles) == 0:
             self._rev_ranges = np.full(n, np.nan)
             return
-        diff = np.abs(np.angle(np.exp(1j * (body[:, None] - angles[None, :]))))
-        nearest = np.argmin(diff, axis=1)
+        if self.live and self._nearest is not None and self._nearest[0] is state.angles:
+            nearest = self._nearest[1]  # the same angles object as last time: same slot mapping
+        else:
+            diff = np.abs(np.angle(np.exp(1j * (body[:, None] - angles[None, :]))))
+            nearest = np.argmin(diff, axis=1)
+            if self.live:
+                self._nearest = (state.angles, nearest)
         self._rev_ranges = ranges[nearest]
 
     def _samples(self, count: int) -> bytes:
         out = bytearray()
         n = self.samples_per_rev
+        if self.live:
+            self._revolution(self._clock())
         for _ in range(count):
             k = self._index % n
             r = float(self._rev_ranges[k])

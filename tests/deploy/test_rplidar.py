@@ -1,6 +1,7 @@
 """RPLIDAR protocol against hand-written bytes, a fuzzed sample decoder, and the driver end to end
 against the emulated RPLIDAR; the UDP scan source."""
 import math
+import time
 
 import numpy as np
 import pytest
@@ -232,6 +233,27 @@ def test_stalled_state_pauses_samples_then_resumes():
             clock["frozen"] = False
             lidar.read_scan(timeout=2.0)
             assert not emu.stalled
+
+
+@pytest.mark.parametrize("live", [False, True])
+def test_live_emulator_sends_each_sample_with_the_state_of_its_moment(live):
+    """A world receding at 1 m/s: once per revolution, a scan has one range throughout; live, its
+    ranges grow over the revolution (0.1 s at 10 Hz), as a spinning head measures them in turn."""
+    angles = np.linspace(-math.pi, math.pi, 90, endpoint=False)
+    t0 = time.monotonic()
+
+    def scan_fn(now):
+        return LidarState(angles, np.full(90, 1.0 + (now - t0)), stamp=now)
+
+    with EmulatedRPLidar(PtyLink(), scan_fn, samples_per_rev=90, rev_hz=10.0, live=live) as emu:
+        with RPLidar(emu.url) as lidar:
+            lidar.read_scan(timeout=2.0)
+            scan = lidar.read_scan(timeout=2.0)
+    spread = np.nanmax(scan.ranges) - np.nanmin(scan.ranges)
+    if live:
+        assert spread > 0.02  # the samples of one scan carry different moments of the world
+    else:
+        assert spread < 1e-3  # one moment per revolution
 
 
 def test_port_that_disappears_surfaces_as_lidar_error(fresh_state):

@@ -1,0 +1,666 @@
+"""Hardware in the loop: the car's own runtime drives the PyBullet twin through the car's wire protocols.
+
+What runs where (all in this process, in threads, on the wall clock)::
+
+    vehicle side (exactly what `smartbsp drive` runs on the Jetson)
+      deploy.drive.drive  ── deploy.bridge (make_bridge spec) ──► serial 0xAA55 over a pty, or
+        Navigator/Planner/tracker                                CAN frames over slcan on TCP
+                          ◄─ deploy.lidar (make_scan_source) ◄── RPLIDAR protocol over a pty
+    hardware side (the twin plays the car)
+      deploy.emulators.EmulatedJetRacerBoard / EmulatedCanBoard: decode the commands, set the twin's
+        speed and steering, report the twin's odometry (serial: pose and increments; CAN: wheel speed
+        and steering angle, which the host integrates itself)
+      deploy.emulators.EmulatedRPLidar (live): streams the twin's ray-cast ranges, each sample from
+        the twin's latest scan when it goes out (as a spinning head measures them in turn), mounted
+        backwards like the Waveshare kit's (the driver turns it round again with its mount yaw)
+      twin physics thread: steps the twin in real time (one control tick of physics, then sleeps
+        until the wall clock catches up), casts a scan every control tick, records the ground truth
+
+Only the physics thread touches PyBullet; the emulators' callbacks read the state it publishes.
+The outcome is judged on the twin's ground truth, as in `twin.closed_loop` (collision from PyBullet
+contacts after every physics step, min clearance from the twin's footprint, reached within the
+world's goal tolerance of the true pose, stuck, timeout on the wall clock), never on the car's belief.
+The run clock starts when the vehicle side is up (bridge ready, first whole scan received).
+
+`run_hil(world, out_dir, ...)` writes result.json (the keys of `smartbsp twin run`, plus the HIL
+extras in docs/twin.md) and path.png and returns the JSON dict; `hil_run(...)` returns the
+`HilResult` without writing anything. Whatever happens, the car ends stopped: the drive loop and the
+bridge send zero speed and centred steering on the way out, the twin is commanded to a stop, and
+every thread and emulator is closed.
+"""
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from deploy.emulators.can_board import CanBoardCommand, CanBoardState
+from deploy.emulators.jetracer_board import BoardCommand
+from deploy.emulators.rplidar import LidarState
+from smartbsp.cli import InputError
+from smartbsp.lidar import beam_angles, body_to_world, filter_to_fov, world_to_body
+from smartbsp.vehicle import JETRACER, steer_from_yaw_rate
+from twin.closed_loop import PLANNERS, POINT_CELL_M, TRACKERS, RunResult, planner_spec
+from twin.metrics import footprint_clearances, latency_percentiles_ms, mean_abs_curvature, path_length
+from twin.sim import Twin, TwinConfig
+from twin.timing import Timing
+from twin.world import World
+
+log = logging.getLogger(__name__)
+
+BRIDGES = ("serial", "can")
+ODOMETRY_RANGE_M = 32.0  # the serial board sends x and y as int16 millimetres
+
+
+class HilError(RuntimeError):
+    """The HIL rig itself failed (an emulator or the physics thread died, the vehicle never came up)."""
+
+
+@dataclass(frozen=True)
+class HilConfig:
+    """Everything about a HIL run besides the world and the planner."""
+
+    bridge: str = "serial"  # "serial": the JetRacer board over a pty; "can": the CAN controller over slcan/TCP
+    tracker: str = "pure_pursuit"  # `smartbsp drive`'s default
+    speed_mps: float = 0.3
+    max_time_s: Optional[float] = None  # wall-clock cap below the world's time_limit (ends as "timeout")
+    stuck_time_s: float = 10.0
+    stuck_progress_m: float = 0.05
+    timing: Timing = field(default_factory=Timing)
+    board_watchdog_s: float = 1.0  # the emulated board's own watchdog (the real board's host driver: 1 s)
+    lidar_watchdog_s: float = 0.5  # the emulated LiDAR pauses when the twin's scan is this old
+    startup_timeout_s: float = 10.0  # for the vehicle side to connect and get its first scan
+    lidar_stall_at_s: Optional[float] = None  # fault injection: the twin's scans stop advancing at this run time
+
+    def __post_init__(self):
+        if self.bridge not in BRIDGES:
+            raise InputError("--bridge: expected {}, got {!r}".format(" | ".join(BRIDGES), self.bridge))
+        if self.tracker not in TRACKERS:
+            raise InputError("--tracker: expected {}, got {!r}".format(" | ".join(TRACKERS), self.tracker))
+        if not 0.0 < self.speed_mps <= JETRACER.max_speed_mps:
+            raise InputError(f"--speed must be in (0, {JETRACER.max_speed_mps}] m/s, got {self.speed_mps}")
+        if self.max_time_s is not None and not self.max_time_s > 0:
+            raise InputError(f"--max-time must be > 0, got {self.max_time_s}")
+        if not self.stuck_time_s > 0 or not self.stuck_progress_m > 0:
+            raise InputError("--stuck-time and the stuck progress must be > 0")
+
+
+@dataclass(frozen=True)
+class HilResult:
+    """A HIL run: the closed loop's RunResult (result.json's DESIGN keys, the picture) plus HIL extras."""
+
+    run: RunResult
+    extras: Dict[str, Any]
+
+    @property
+    def reached(self) -> bool:
+        return self.run.reached
+
+    def to_json(self) -> Dict[str, Any]:
+        data = self.run.to_json()
+        data.update(self.extras)
+        return data
+
+
+def _wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+# ---------------------------------------------------------------------------------------------
+# The hardware side: the twin in real time
+
+
+@dataclass(frozen=True)
+class _State:
+    """What the physics thread publishes for the emulators after every control tick."""
+
+    time_s: float
+    pose: Tuple[float, float, float]  # world frame, ground truth
+    odom: Tuple[float, float, float]  # the same pose in the odometry frame (the start pose is the origin)
+    speed: float  # forward speed of the body origin, m/s
+    yaw_rate: float
+    steer: float  # the applied (rate-limited) bicycle steering angle
+
+
+class TwinHardware:
+    """The twin as the car's hardware: physics stepped in real time in a thread of its own, the
+    state callbacks of the emulated board and LiDAR, and the ground-truth record of the run."""
+
+    def __init__(self, twin: Twin, world: World, config: HilConfig):
+        self.twin = twin
+        self.world = world
+        self.config = config
+        self.limit_s = world.time_limit if config.max_time_s is None else min(world.time_limit, config.max_time_s)
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._begin = threading.Event()
+        self._finish = threading.Event()
+        self.finished = threading.Event()
+        self.error: Optional[BaseException] = None
+        self._thread: Optional[threading.Thread] = None
+        p = twin.lidar.params
+        self._angles = beam_angles(p) + p.mount_yaw_rad  # body-frame directions of the twin's beams
+        self._command = (0.0, 0.0, time.monotonic())  # speed, steer, when the board last reported it
+        self.board_command = (0.0, 0.0)  # the board's effective command, as it last reported it
+        self._last_reported: Optional[Tuple[float, float, float]] = None
+        self._state = self._snapshot()
+        self._scan = LidarState(self._angles, twin.lidar.scan(self._state.pose), twin.time_s)
+        # the run (written by the physics thread only)
+        self.t_start: Optional[float] = None
+        self.wall_start: Optional[float] = None
+        self.wall_end: Optional[float] = None
+        self.trajectory: List[Tuple[float, float, float, float]] = []
+        self.outcome: Optional[str] = None
+        self.end_speed_mps = 0.0
+        self.max_lag_s = 0.0
+        self.scans_cast = 0
+
+    # -- the run, from the supervisor -------------------------------------------------------------
+    def start(self) -> "TwinHardware":
+        self._thread = threading.Thread(target=self._main, name="hil twin physics", daemon=True)
+        self._thread.start()
+        return self
+
+    def begin_run(self) -> None:
+        """The vehicle side is up: the run clock (trajectory, stuck rule, time limit) starts now."""
+        self._begin.set()
+
+    def finish(self) -> None:
+        """End the run at the next tick (the vehicle side stopped on its own): judged on the truth."""
+        self._finish.set()
+
+    def command_stop(self) -> None:
+        with self._lock:
+            self._command = (0.0, 0.0, time.monotonic())
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        self.twin.stop()  # whatever the board said last, the twin's car ends commanded to a stop
+
+    @property
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def state(self) -> _State:
+        return self._state
+
+    # -- emulator callbacks (their threads) -------------------------------------------------------
+    def board_state(self, command: BoardCommand, now: float):
+        """EmulatedJetRacerBoard's callback: (vx, yaw rate) -> the twin's (speed, steer); the status
+        frame carries the twin's pose in the odometry frame and the increments since the last frame."""
+        from deploy.bridge.jetracer_protocol import BoardStatus
+
+        steer = steer_from_yaw_rate(command.vx, command.yaw_rate, self.twin.vehicle.params.wheelbase_m)
+        self._set_command(command.vx, steer)
+        s = self._state
+        x, y, yaw = s.odom
+        px, py, pyaw = self._last_reported if self._last_reported is not None else s.odom
+        self._last_reported = s.odom
+        c, sn = math.cos(pyaw), math.sin(pyaw)
+        dx, dy = c * (x - px) + sn * (y - py), -sn * (x - px) + c * (y - py)
+        track = self.twin.vehicle.params.track_m
+        left = int(round((s.speed - s.yaw_rate * track / 2.0) * 1000.0))
+        right = int(round((s.speed + s.yaw_rate * track / 2.0) * 1000.0))
+        set_l = int(round((command.vx - command.yaw_rate * track / 2.0) * 1000.0))
+        set_r = int(round((command.vx + command.yaw_rate * track / 2.0) * 1000.0))
+        return BoardStatus(gyro=(0.0, 0.0, s.yaw_rate), accel=(0.0, 0.0, 9.8), angles_deg=(0.0, 0.0, math.degrees(yaw)),
+                           x=x, y=y, yaw=yaw, d_x=dx, d_y=dy, d_yaw=_wrap(yaw - pyaw),
+                           wheel_speed_left=left, wheel_speed_right=right,
+                           wheel_setpoint_left=set_l, wheel_setpoint_right=set_r)
+
+    def can_state(self, command: CanBoardCommand, now: float) -> CanBoardState:
+        """EmulatedCanBoard's callback: (speed, steer) straight to the twin; the twin's measured wheel
+        speed and steering angle back (the host integrates its own odometry from them)."""
+        self._set_command(command.speed, command.steer)
+        s = self._state
+        return CanBoardState(wheel_speed=s.speed, steer_angle=s.steer)
+
+    def lidar_state(self, now: float) -> LidarState:
+        """EmulatedRPLidar's callback: the twin's latest scan (ranges from the LiDAR, body-frame angles)."""
+        return self._scan
+
+    def _set_command(self, speed: float, steer: float) -> None:
+        with self._lock:
+            self._command = (float(speed), float(steer), time.monotonic())
+        self.board_command = (float(speed), float(steer))
+
+    # -- the physics thread -----------------------------------------------------------------------
+    def _snapshot(self) -> _State:
+        tw = self.twin
+        pose = tw.pose()
+        sx, sy, syaw = self.world.start
+        odom_xy = world_to_body(np.array([pose[:2]]), (sx, sy, syaw))[0]
+        v, _, w = tw.vehicle.velocity()
+        return _State(tw.time_s, pose, (float(odom_xy[0]), float(odom_xy[1]), _wrap(pose[2] - syaw)), v, w,
+                      float(tw.vehicle.steer))
+
+    def _main(self) -> None:
+        tw, cfg = self.twin, self.config
+        clock = time.monotonic
+        sim0, wall0 = tw.time_s, clock()
+        try:
+            while not self._stop.is_set():
+                with self._lock:
+                    speed, steer, stamp = self._command
+                if clock() - stamp > cfg.board_watchdog_s + 0.5:  # the board's thread is gone: no stale command
+                    speed = steer = 0.0
+                tw.command(speed, steer)
+                tw.step_control()
+                self._state = state = self._snapshot()
+                if self._begin.is_set() and self.t_start is None:
+                    self._start_run(state)
+                stalled = (cfg.lidar_stall_at_s is not None and self.t_start is not None
+                           and state.time_s - self.t_start >= cfg.lidar_stall_at_s)
+                # a fresh scan every control tick, not only on the twin's 10 Hz LiDAR ticks: the live
+                # emulator takes the latest for every batch of samples it sends (its own 10 Hz revolution
+                # on the wall clock), so each sample is at most one control tick old when it goes out
+                if not stalled:
+                    self._scan = LidarState(self._angles, tw.lidar.scan(state.pose), state.time_s)
+                    self.scans_cast += 1
+                if self.t_start is not None and self.outcome is None:
+                    self._judge(state)
+                ahead = (tw.time_s - sim0) - (clock() - wall0)
+                if ahead > 0.0:
+                    self._stop.wait(ahead)
+                elif ahead < -0.1:  # fell behind real time (a loaded machine): carry on from now
+                    self.max_lag_s = max(self.max_lag_s, -ahead)
+                    log.warning("HIL: the twin fell %.2f s behind real time", -ahead)
+                    sim0, wall0 = tw.time_s, clock()
+                else:
+                    self.max_lag_s = max(self.max_lag_s, -ahead)
+        except BaseException as exc:  # noqa: BLE001 - re-raised by the supervisor
+            self.error = exc
+            log.error("HIL twin physics failed: %r", exc)
+        finally:
+            self.finished.set()
+
+    def _start_run(self, state: _State) -> None:
+        self.t_start = state.time_s
+        self.wall_start = time.monotonic()
+        self.twin.watch_contacts = True
+        self.twin.collided_since_check()  # contacts before the start (none: the car stood still) do not count
+        self._best = (self.twin.distance_to_goal(), 0.0)
+
+    def _judge(self, state: _State) -> None:
+        tw, cfg, world = self.twin, self.config, self.world
+        t = state.time_s - self.t_start
+        x, y, yaw = state.pose
+        self.trajectory.append((t, x, y, yaw))
+        dist = math.hypot(world.goal[0] - x, world.goal[1] - y)
+        outcome = None
+        if tw.collided_since_check():
+            outcome = "collision"
+        elif dist <= world.goal_tolerance:
+            outcome = "reached"
+        elif self._finish.is_set():
+            outcome = "stuck"  # the vehicle side stopped short of the goal (or failed)
+        else:
+            best, best_t = self._best
+            if dist < best - cfg.stuck_progress_m:
+                self._best = (dist, t)
+            elif t - best_t >= cfg.stuck_time_s:
+                outcome = "stuck"
+            if outcome is None and time.monotonic() - self.wall_start >= self.limit_s:
+                outcome = "timeout"
+        if outcome is not None:
+            self.outcome = outcome
+            self.wall_end = time.monotonic()
+            self.end_speed_mps = state.speed
+            self.finished.set()
+
+
+# ---------------------------------------------------------------------------------------------
+# The vehicle side: deploy.drive against the emulators' endpoints
+
+
+class _RecordingPlanner:
+    """The car's Planner, unchanged, with every plan() timed and its path and the points it binned
+    kept for the result and the picture, placed in the world at the twin's true pose (the car's
+    belief may differ: that is what the picture should show against the obstacles)."""
+
+    def __init__(self, planner, hardware: TwinHardware, origin: Sequence[float], spec):
+        self._planner = planner
+        self._hw = hardware
+        self._origin = origin
+        self._fov = math.radians(spec.fov_deg)
+        self._range = spec.range_m
+        self.latencies_s: List[float] = []
+        self.paths: List[np.ndarray] = []
+        self.points: List[np.ndarray] = []
+        self.last_source: Optional[str] = None
+
+    def __getattr__(self, name):  # stats, config, ...: the planner's own
+        if name.startswith("__") or name == "_planner":
+            raise AttributeError(name)
+        return getattr(self._planner, name)
+
+    def plan(self, points_body, goal_body):
+        x, y, yaw = self._hw.state.pose
+        ox, oy = self._origin
+        c, s = math.cos(yaw), math.sin(yaw)
+        frame = (x + c * ox - s * oy, y + s * ox + c * oy, yaw)
+        t0 = time.perf_counter()
+        plan = self._planner.plan(points_body, goal_body)
+        self.latencies_s.append(time.perf_counter() - t0)
+        self.last_source = plan.source
+        if plan.ok:
+            self.paths.append(body_to_world(plan.path, frame))
+        view = filter_to_fov(points_body, self._fov, self._range)
+        if len(view):
+            self.points.append(body_to_world(view, frame))
+        return plan
+
+
+class _RunEnded(Exception):
+    """Raised in the drive loop's sleep when the supervisor ended the run and the loop did not notice."""
+
+
+class VehicleSide(threading.Thread):
+    """`deploy.drive.drive` in a thread, on the real bridge and LiDAR driver. The supervisor ends it
+    with `end()`: the loop's clock then jumps past its time limit, so it returns its DriveResult and
+    commands a stop on the way out, exactly as when its own time limit runs out on the car."""
+
+    def __init__(self, bridge_spec: str, lidar_spec: str, planner, tracker, goal_rel, drive_config, nav_config,
+                 on_ready, startup_timeout_s: float):
+        super().__init__(name="hil vehicle (deploy.drive)", daemon=True)
+        self.bridge_spec, self.lidar_spec = bridge_spec, lidar_spec
+        self.planner, self.tracker, self.goal_rel = planner, tracker, goal_rel
+        self.drive_config, self.nav_config = drive_config, nav_config
+        self.on_ready, self.startup_timeout_s = on_ready, startup_timeout_s
+        self.ready = threading.Event()
+        self.result = None
+        self.error: Optional[BaseException] = None
+        self.bridge = None
+        self.scans = None
+        self._ended_at: Optional[float] = None
+
+    def end(self) -> None:
+        if self._ended_at is None:
+            self._ended_at = time.monotonic()
+
+    def clock(self) -> float:
+        return time.monotonic() + (0.0 if self._ended_at is None else 1e9)
+
+    def sleep(self, seconds: float) -> None:
+        if self._ended_at is not None and time.monotonic() - self._ended_at > 0.2:
+            raise _RunEnded("the HIL run ended")
+        time.sleep(seconds)
+
+    def run(self) -> None:
+        from deploy.bridge import make_bridge
+        from deploy.drive import drive
+        from deploy.lidar import RPLidarParams, make_scan_source
+
+        try:
+            scan_source = make_scan_source(self.lidar_spec, RPLidarParams(mount_yaw_rad=JETRACER.lidar_mount_yaw_rad))
+            with make_bridge(self.bridge_spec, JETRACER) as bridge, scan_source as scans:
+                self.bridge, self.scans = bridge, scans
+                bridge.wait_ready(self.startup_timeout_s)
+                scans.read_scan(self.startup_timeout_s)
+                self.ready.set()
+                self.on_ready()
+                if self._ended_at is None:
+                    self.result = drive(bridge, scans, self.planner, self.tracker, self.goal_rel, self.drive_config,
+                                        self.nav_config, clock=self.clock, sleep=self.sleep)
+        except _RunEnded:
+            pass
+        except BaseException as exc:  # noqa: BLE001 - reported in the result / by the supervisor
+            self.error = exc
+            if self._ended_at is None:
+                log.error("HIL vehicle side failed: %r", exc)
+
+
+# ---------------------------------------------------------------------------------------------
+# The emulators
+
+
+class _Emulators:
+    """The emulated board (serial or CAN) and RPLIDAR, started, with the specs the car opens."""
+
+    def __init__(self, hw: TwinHardware, config: HilConfig):
+        from deploy.emulators import EmulatedRPLidar, PtyLink
+
+        self.devices: List[Any] = []  # closed in reverse order
+        self.buses: List[Any] = []
+        self.board = None
+        try:
+            if config.bridge == "serial":
+                from deploy.emulators import EmulatedJetRacerBoard
+
+                self.board = self._add(EmulatedJetRacerBoard(PtyLink(), hw.board_state,
+                                                             watchdog_s=config.board_watchdog_s))
+                self.bridge_spec = "serial://" + self.board.url
+            else:
+                import can
+
+                from deploy.emulators import EmulatedCanBoard, SlcanTcpPeer
+
+                channel = f"smartbsp-hil-{id(self)}-{time.monotonic_ns()}"
+                board_bus = can.Bus(interface="virtual", channel=channel)
+                self.buses.append(board_bus)
+                peer_bus = can.Bus(interface="virtual", channel=channel)
+                self.buses.append(peer_bus)
+                self.board = self._add(EmulatedCanBoard(board_bus, hw.can_state, watchdog_s=config.board_watchdog_s))
+                peer = self._add(SlcanTcpPeer(peer_bus))
+                self.bridge_spec = "can:slcan:" + peer.url  # a USB-CAN adapter on the loopback
+            lp = hw.twin.lidar.params
+            self.lidar = self._add(EmulatedRPLidar(PtyLink(), hw.lidar_state, samples_per_rev=lp.beams,
+                                                   rev_hz=lp.rate_hz, watchdog_s=config.lidar_watchdog_s,
+                                                   mount_yaw_rad=lp.mount_yaw_rad, live=True))
+            self.lidar_spec = "rplidar://" + self.lidar.url
+        except BaseException:
+            self.close()
+            raise
+
+    def _add(self, device):
+        self.devices.append(device)
+        return device.start()
+
+    def counters(self) -> Dict[str, int]:
+        board = self.board
+        out = {"lidar_samples": int(self.lidar.samples_sent)}
+        if hasattr(board, "velocity_log"):
+            out["board_commands"] = int(len(board.velocity_log))
+            out["board_watchdog_trips"] = int(board.watchdog_trips)
+        else:
+            out["board_commands"] = int(board.commands)
+            out["board_watchdog_trips"] = int(board.watchdog_trips)
+            out["can_sequence_errors"] = int(board.sequence_errors)
+        return out
+
+    def close(self) -> None:
+        errors = []
+        for device in reversed(self.devices):
+            try:
+                device.close()
+            except Exception as exc:  # noqa: BLE001 - close them all, then report
+                errors.append(exc)
+        self.devices = []
+        for bus in self.buses:
+            bus.shutdown()
+        self.buses = []
+        if errors:
+            raise HilError(f"HIL emulator failed: {errors[0]}") from errors[0]
+
+
+# ---------------------------------------------------------------------------------------------
+# One run
+
+
+def _goal_in_start_frame(world: World) -> Tuple[float, float]:
+    g = world_to_body(np.array([world.goal]), world.start)[0]
+    return float(g[0]), float(g[1])
+
+
+def _build_planner(world: World, planner_kind: str, models: Optional[str]):
+    from deploy.cmd_drive import build_planner
+
+    if planner_kind not in PLANNERS:
+        raise InputError("--planner: expected {}, got {!r}".format(" | ".join(PLANNERS), planner_kind))
+    return build_planner(planner_kind, models, planner_spec(world))  # `smartbsp drive`'s own
+
+
+def hil_run(world: World, models: Optional[str] = None, planner: str = "smartbsp",
+            config: HilConfig = HilConfig(), seed: int = 0, world_file: Optional[str] = None) -> HilResult:
+    """Drive `world` with deploy.drive over the emulated JetRacer hardware played by the twin."""
+    from deploy.cmd_drive import build_tracker
+    from deploy.drive import DriveConfig
+    from deploy.navigator import NavigatorConfig
+
+    if (world.vehicle or "jetracer") != "jetracer":
+        raise InputError(f"{world.name}: HIL emulates the JetRacer's boards; the world asks for {world.vehicle!r}")
+    goal_rel = _goal_in_start_frame(world)
+    if config.bridge == "serial" and math.hypot(*goal_rel) > ODOMETRY_RANGE_M - 2.0:
+        raise InputError(f"{world.name}: goal {math.hypot(*goal_rel):.1f} m from the start; the serial board's "
+                         f"odometry (int16 mm) reaches {ODOMETRY_RANGE_M:.0f} m")
+    inner = _build_planner(world, planner, models)
+    tracker = build_tracker(config.tracker, config.speed_mps, JETRACER)
+    mount = (JETRACER.lidar_mount_x_m, JETRACER.lidar_mount_y_m)
+    twin = Twin(world, TwinConfig(vehicle="jetracer", timing=config.timing), rng=np.random.default_rng(seed))
+    try:
+        hw = TwinHardware(twin, world, config)
+    except BaseException:
+        twin.close()
+        raise
+    rec = _RecordingPlanner(inner, hw, mount, planner_spec(world))
+    emulators = vehicle = None
+    wall_launch = time.monotonic()
+    extras: Dict[str, Any] = {"mode": "hil", "bridge": config.bridge}
+    try:
+        hw.start()
+        emulators = _Emulators(hw, config)
+        extras.update({"bridge_spec": emulators.bridge_spec, "lidar_spec": emulators.lidar_spec})
+        log.info("HIL: vehicle side = smartbsp drive --bridge %s --lidar %s --goal %.2f %.2f --planner %s "
+                 "--tracker %s", emulators.bridge_spec, emulators.lidar_spec, goal_rel[0], goal_rel[1], planner,
+                 config.tracker)
+        vehicle = VehicleSide(
+            emulators.bridge_spec, emulators.lidar_spec, rec, tracker, goal_rel,
+            DriveConfig(time_limit_s=hw.limit_s + 30.0, ready_timeout_s=config.startup_timeout_s,
+                        lidar_offset_m=mount),
+            NavigatorConfig(goal_tolerance_m=world.goal_tolerance, planning_origin_m=mount),
+            hw.begin_run, config.startup_timeout_s)
+        vehicle.start()
+        _supervise(hw, vehicle, config, wall_launch)
+        extras["startup_s"] = round(hw.wall_start - wall_launch, 3)
+        extras.update(emulators.counters())  # over the run, before the shutdown's own frames and timeouts
+    finally:
+        stopped = _shut_down(hw, vehicle, emulators)
+    extras.update(stopped)
+    return _result(world, world_file, planner, models, config, seed, hw, vehicle, rec, extras)
+
+
+def _supervise(hw: TwinHardware, vehicle: VehicleSide, config: HilConfig, wall_launch: float) -> None:
+    """Wait for the twin's verdict; end the run early when the vehicle side stops on its own."""
+    while not hw.finished.wait(0.02):
+        if hw.t_start is None and time.monotonic() - wall_launch > config.startup_timeout_s + 5.0:
+            raise HilError(f"HIL: the vehicle side did not come up within {config.startup_timeout_s:.0f} s")
+        if not vehicle.is_alive():
+            if not vehicle.ready.is_set():
+                raise HilError(f"HIL: the vehicle side failed to start: {vehicle.error!r}") from vehicle.error
+            hw.finish()  # drove to its own idea of the goal, or failed: the truth decides at the next tick
+            if not hw.finished.wait(2.0):
+                raise HilError("HIL: the twin did not end the run")
+            break
+    if hw.error is not None:
+        raise HilError(f"HIL twin physics failed: {hw.error!r}") from hw.error
+
+
+def _shut_down(hw: TwinHardware, vehicle: Optional[VehicleSide], emulators: Optional[_Emulators]) -> Dict[str, Any]:
+    """Stop the car and close everything, in order: the drive loop (which commands a stop and closes
+    the bridge: its last frames are stops), the twin coming to rest under that stop, the physics
+    thread, the emulators, the twin. Returns the final state for the result."""
+    out: Dict[str, Any] = {}
+    try:
+        if vehicle is not None and vehicle.is_alive():
+            vehicle.end()
+            vehicle.join(10.0)
+            if vehicle.is_alive():
+                log.error("HIL: the drive loop did not stop within 10 s")
+        if hw.alive:
+            deadline = time.monotonic() + 1.5
+            while time.monotonic() < deadline and (hw.board_command != (0.0, 0.0) or abs(hw.state.speed) > 0.005):
+                time.sleep(0.02)
+            out["stopped_by_vehicle"] = hw.board_command == (0.0, 0.0)
+        hw.command_stop()
+    finally:
+        try:
+            hw.stop()
+            out["final_speed_mps"] = round(float(hw.state.speed), 4)
+            out["final_steer_rad"] = round(float(hw.twin.vehicle.steer), 4)
+            out["final_command"] = {"speed": hw.board_command[0], "steer": hw.board_command[1]}
+        finally:
+            try:
+                if emulators is not None:
+                    emulators.close()
+            finally:
+                hw.twin.close()
+    return out
+
+
+def _result(world, world_file, planner, models, config, seed, hw: TwinHardware, vehicle: VehicleSide,
+            rec: _RecordingPlanner, extras: Dict[str, Any]) -> HilResult:
+    traj = np.array(hw.trajectory, dtype=np.float64).reshape(-1, 4)
+    v = hw.twin.vehicle.params
+    clear = footprint_clearances(hw.twin.geometry, traj[:, 1:], v.length_m, v.width_m, v.body_center_x_m)
+    pts = np.concatenate(rec.points) if rec.points else np.zeros((0, 2))
+    if len(pts):
+        pts = np.unique(np.round(pts / POINT_CELL_M).astype(np.int64), axis=0) * POINT_CELL_M
+    stats = rec.stats
+    drive_result = vehicle.result
+    x, y, yaw = traj[-1, 1:] if len(traj) else world.start
+    final_dist = math.hypot(world.goal[0] - x, world.goal[1] - y)
+    wall = (hw.wall_end or time.monotonic()) - hw.wall_start
+    from deploy.planner import SOURCES
+
+    run = RunResult(
+        world=world.name, world_file=world_file, planner=planner,
+        models=(str(models) if models is not None else ("deploy/models" if planner == "smartbsp" else None)),
+        vehicle="jetracer", tracker=config.tracker, seed=seed, outcome=hw.outcome, collided=hw.outcome == "collision",
+        sim_time_s=float(traj[-1, 0]) if len(traj) else 0.0, wall_time_s=wall, path_length_m=path_length(traj[:, 1:3]),
+        min_clearance_m=float(clear.min()) if len(clear) else math.inf,
+        mean_abs_curvature=mean_abs_curvature(traj[:, 1:3]),
+        replans=len(rec.latencies_s), fallbacks=stats.fallbacks,
+        plan_latency_ms=latency_percentiles_ms(rec.latencies_s),
+        safety_stops=stats.safety_stops, blocked=stats.by_source["blocked"],
+        sources={s: int(stats.by_source[s]) for s in SOURCES}, final_distance_m=final_dist,
+        trajectory=traj, observed_points=pts, planned_paths=tuple(rec.paths), world_data=world,
+        last_source=rec.last_source, recoveries=drive_result.recoveries if drive_result is not None else 0)
+    odo = vehicle.bridge.odometry if vehicle.bridge is not None else None
+    if odo is not None and len(traj):
+        believed = body_to_world(np.array([[odo.x, odo.y]]), world.start)[0]
+        extras["odometry_error_m"] = round(float(math.hypot(believed[0] - x, believed[1] - y)), 4)
+    extras.update({
+        "drive_outcome": ("error" if vehicle.error is not None else
+                          drive_result.outcome if drive_result is not None and drive_result.time_s < 1e8 else "ended"),
+        "vehicle_error": repr(vehicle.error) if vehicle.error is not None else None,
+        "link_outage_ticks": drive_result.link_outage_ticks if drive_result is not None else None,
+        "end_speed_mps": round(float(hw.end_speed_mps), 4),
+        "max_lag_s": round(hw.max_lag_s, 3),
+        "scans_cast": hw.scans_cast,
+    })
+    if config.lidar_stall_at_s is not None:
+        extras["lidar_stall_at_s"] = config.lidar_stall_at_s
+    return HilResult(run, extras)
+
+
+def write_hil(result: HilResult, out_dir: str) -> Dict[str, Any]:
+    """result.json and path.png in `out_dir` (atomically, result.json last); returns the JSON dict."""
+    from twin.cmd_twin import write_run
+
+    return write_run(result.run, out_dir, extra=result.extras)
+
+
+def run_hil(world: World, out_dir: str, models: Optional[str] = None, planner: str = "smartbsp",
+            bridge: str = "serial", config: Optional[HilConfig] = None, seed: int = 0,
+            world_file: Optional[str] = None) -> Dict[str, Any]:
+    """One HIL run of `world`, written to `out_dir` (result.json, path.png); returns result.json's dict.
+    `bridge` picks the motor link ("serial" or "can") unless `config` is given."""
+    config = config if config is not None else HilConfig(bridge=bridge)
+    return write_hil(hil_run(world, models, planner, config, seed, world_file), out_dir)
