@@ -11,8 +11,9 @@ graph the runtime uses), all against PyTorch:
 
 Ties: rows that see the same inputs tie in exact arithmetic, but neither torch's nor onnxruntime's
 float32 convolution gives every position bit-identical arithmetic, so such a tie comes out as two
-probabilities a few ulps apart, on either side and in either order; with the trained actors' logits
-of up to 180, one ulp of a logit moves a probability near 0.5 by 4e-6. A disagreement whose margins
+probabilities a few ulps apart, on either side and in either order; with logits of up to 180 (as
+actors trained without the logit penalty have), one ulp of a logit moves a probability near 0.5 by
+4e-6. A disagreement whose margins
 are both at most `tie_tol` (the command's default: the probs tolerance, 1e-5, since rows that agree
 within the tolerance cannot be told apart at it) is a tie: it is reported like any other, counted
 apart, and does not fail parity; every other disagreement does. A plan that differs only because
