@@ -190,7 +190,8 @@ class Planner:
                 ((r <= cfg.spec.range_m) & (np.abs(theta) <= cfg.spec.half_fov_rad)).any())
             is_close = (points[:, 0] >= 0.0) & (r <= self._close_radius)  # few points, usually none
             close, close_r = points[is_close], r[is_close]
-        safety_stop = bool(((close[:, 0] <= cfg.stop_length) & (np.abs(close[:, 1]) <= cfg.stop_zone_half_width_m)).any())
+        in_stop_zone = (close[:, 0] <= cfg.stop_length) & (np.abs(close[:, 1]) <= cfg.stop_zone_half_width_m)
+        safety_stop = bool(in_stop_zone.any())
         near = close[close_r <= self._near_radius] if cfg.near_clearance_m > 0 else close[:0]
         plan = None if observed else self._direct(goal_body, grid, safety_stop)
         if plan is None or self._passes_near(plan.path[None], near)[0]:
