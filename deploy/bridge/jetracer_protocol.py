@@ -204,7 +204,7 @@ def decode_status(payload: bytes) -> BoardStatus:
     )
 
 
-REJECT_REASONS = ("bad_checksum", "bad_length", "unknown_type")
+REJECT_REASONS = ("bad_checksum", "bad_length", "unknown_type", "truncated")
 
 
 class FrameDecoder:
@@ -213,7 +213,8 @@ class FrameDecoder:
     It never raises on input. Counters (``counters`` dict):
       - ``frames``: frames accepted;
       - ``bad_checksum``, ``bad_length`` (length byte differs from the type's known length),
-        ``unknown_type``: frames rejected, by reason;
+        ``unknown_type``, ``truncated`` (a whole valid frame starts before the one awaited could
+        end): frames rejected, by reason;
       - ``resync_bytes``: bytes skipped while hunting for the ``0xAA 0x55`` header.
     After a rejected frame the decoder drops its two header bytes and searches again from the next
     byte, so a real frame hidden inside a corrupted one is still found.
@@ -238,6 +239,17 @@ class FrameDecoder:
     def reset(self) -> None:
         """Forget a partial frame (after a reconnect, for instance)."""
         self._buf.clear()
+
+    def _whole_frame_in(self, buf: bytearray, start: int) -> int:
+        """Offset of the first complete, valid frame in `buf` at or after `start`, or -1."""
+        at = buf.find(HEAD, start)
+        while at >= 0 and len(buf) - at >= 4:
+            length = self._lengths.get(buf[at + 3])
+            if length == buf[at + 2] and at + length <= len(buf) and \
+                    checksum(bytes(buf[at:at + length - 1])) == buf[at + length - 1]:
+                return at
+            at = buf.find(HEAD, at + 1)
+        return -1
 
     def feed(self, data: bytes) -> List[Frame]:
         buf = self._buf
@@ -268,7 +280,14 @@ class FrameDecoder:
                 del buf[:2]
                 continue
             if len(buf) < length:
-                return frames
+                # a frame cut short runs into the next one: do not hold a whole frame back
+                # waiting for bytes that may never come (a status frame is 45 bytes)
+                inner = self._whole_frame_in(buf, 2)
+                if inner < 0:
+                    return frames
+                counters["truncated"] += 1
+                del buf[:inner]
+                continue
             raw = bytes(buf[:length])
             if checksum(raw[:-1]) != raw[-1]:
                 counters["bad_checksum"] += 1

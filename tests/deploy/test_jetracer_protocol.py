@@ -98,6 +98,23 @@ def test_vy_is_sent_as_given_and_out_of_range_names_the_field():
         encode_coefficients(SteeringCoefficients(c=float("inf")))
 
 
+def test_a_truncated_status_frame_does_not_hold_back_the_frames_after_it():
+    """A status frame cut after its type byte, then two velocity frames, then silence: both come
+    out at once, not when 45 more bytes have arrived (found by the fuzz test below)."""
+    stream = VELOCITY_FRAME + STATUS_FRAME[:4] + VELOCITY_FRAME + VELOCITY_FRAME
+    for chunk in (1, 7, len(stream)):
+        dec = FrameDecoder()
+        frames = []
+        for i in range(0, len(stream), chunk):
+            frames.extend(dec.feed(stream[i:i + chunk]))
+        assert [f.raw for f in frames] == [VELOCITY_FRAME] * 3
+        assert dec.counters["truncated"] == 1 and dec.rejected == 1 and dec.buffered == 0
+    # a frame still arriving, with nothing whole after its header, is awaited as before
+    dec = FrameDecoder()
+    assert dec.feed(STATUS_FRAME[:30]) == [] and dec.buffered == 30
+    assert [f.raw for f in dec.feed(STATUS_FRAME[30:])] == [STATUS_FRAME] and dec.rejected == 0
+
+
 def test_negative_values_are_twos_complement_big_endian():
     frame = encode_velocity(-0.001, 0.0, 32.767)
     assert frame[4:6] == b"\xff\xff" and frame[8:10] == b"\x7f\xff"
@@ -162,6 +179,22 @@ def test_fuzz_random_bytes_never_raise(data, chunks):
     assert dec.buffered <= 45
 
 
+def _common_subsequence(a, b) -> int:
+    """Length of the longest common subsequence of two lists."""
+    row = [0] * (len(b) + 1)
+    for x in a:
+        prev = 0
+        for j, y in enumerate(b):
+            prev, row[j + 1] = row[j + 1], prev + 1 if x == y else max(row[j + 1], row[j])
+    return row[-1]
+
+
+def test_common_subsequence():
+    assert _common_subsequence([1, 2, 3, 4], [1, 2, 9, 4]) == 3
+    assert _common_subsequence([1, 2, 3], [3, 2, 1]) == 1
+    assert _common_subsequence([], [1]) == 0 and _common_subsequence([5, 5], [5, 5]) == 2
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.tuples(_good_frame, st.sampled_from(["ok", "truncate", "flip", "garbage"]),
                           st.integers(0, 10 ** 6), st.binary(min_size=1, max_size=12)),
@@ -188,12 +221,11 @@ def test_fuzz_corrupted_streams_keep_every_intact_frame(items, chunk):
     out = []
     for i in range(0, len(stream), chunk):
         out.extend(f.raw for f in dec.feed(stream[i:i + chunk]))
-    # every intact frame comes out, in order (a damaged frame may, rarely, still look valid
-    # - a flipped bit in a status payload cancelled by nothing cannot; a truncation can swallow
-    # the next frame's header, so only check the intact ones appear as a subsequence)
-    it = iter(out)
-    lost = sum(1 for f in intact if not any(f == o for o in it))
-    assert lost <= damaged
+    # every intact frame comes out, in order, except that each damaged frame may cost one: a
+    # truncated frame completed by the next frame's bytes passes the one-byte checksum 1 time in
+    # 256 and swallows that frame's header. So: intact frames missing from the longest common
+    # subsequence of intact and decoded frames, at most one per damaged frame.
+    assert len(intact) - _common_subsequence(intact, out) <= damaged
     assert dec.counters["frames"] == len(out)
     if damaged == 0:
         assert out == intact
