@@ -131,3 +131,30 @@ def test_presets_and_cli_overrides(tmp_path):
     doc = json.loads(res.read_text())
     assert len(doc["datasets"]["authors"]["actors"]) == 5
     assert main(["train", "--out", str(out), "--grids", "5", "--no-progress"]) == 2  # grids < batch_size
+
+
+def _max_logit(folder, grids):
+    actors, _ = load_actors(folder)
+    with torch.no_grad():
+        x = torch.from_numpy(grids).reshape(-1, 1, 5, 5)
+        return max(float(a.logits(x).abs().max()) for a in actors)
+
+
+def test_three_layer_actors_and_the_logit_penalty(tmp_path):
+    """A 3-layer run round-trips through its checkpoints and CLI flags; the penalty bounds the logits."""
+    status = main(["train", "--out", str(tmp_path / "pen"), "--preset", "paper", "--variant", "linear",
+                   "--layers", "3", "--channels", "8", "--grids", "400", "--epochs", "2", "--lr", "0.01",
+                   "--logit-penalty", "0.05", "--no-progress", "--eval-grids", "0"])
+    assert status == 0
+    actors, meta = load_actors(tmp_path / "pen")
+    assert meta["layers"] == 3 and all(a.layers == 3 and a.channels == 8 for a in actors)
+    assert meta["config"]["logit_penalty"] == 0.05
+    free = TrainConfig(grids=400, epochs=2, lr=0.01, variant="linear", layers=3, channels=8)
+    train(free, tmp_path / "free", eval_grids=0)
+    grids = make_grids("mixed", 2000, 1)
+    # same seed, same grids, same samples: only the penalty differs
+    assert _max_logit(tmp_path / "pen", grids) < 0.5 * _max_logit(tmp_path / "free", grids)
+    with pytest.raises(ValueError, match="layers"):
+        TrainConfig(layers=1)
+    with pytest.raises(ValueError, match="logit_penalty"):
+        TrainConfig(logit_penalty=-1.0)
