@@ -79,13 +79,14 @@ def _model(graph) -> onnx.ModelProto:
 
 def _conv_nodes(layers: int, final_relu: bool, groups: int = 1) -> list:
     """grid -> "logits": per layer a zero-padded Conv plus its offset, Relu between layers [and after
-    the last]; the same nodes for one actor's file and, with `groups` = K, for the merged graph."""
+    the last]; the same nodes for one actor's file and, with `groups` = K, for the merged graph
+    (where the hidden C -> C layers are grouped)."""
     nodes = []
     source = INPUT_NAME
     for i in range(1, layers + 1):
         weight, offset = _names(i)
         last = i == layers
-        group = {"group": groups} if i > 1 and groups > 1 else {}
+        group = {"group": groups} if 1 < i < layers and groups > 1 else {}
         nodes.append(helper.make_node("Conv", [source, weight], [f"conv{i}"], kernel_shape=[3, 3],
                                       pads=[1, 1, 1, 1], name=f"conv{i}", **group))
         summed = "logits" if last and not final_relu else f"conv{i}_offset"
@@ -119,12 +120,15 @@ def actor_model(weights: dict, name: str = "smartbsp_actor") -> onnx.ModelProto:
 def merged_model(weights: Sequence[dict], name: str = "smartbsp_actors") -> onnx.ModelProto:
     """All actors as one graph: grid [N,1,5,5] -> probs [N, K actors, 5 rows, 5 columns].
 
-    The first Conv maps the grid to all K*C channels (the actors' first layers stacked); every later
-    Conv is grouped (group = K), so actor k's channels see only actor k's channels; the last one
-    gives K logit maps, and Softmax runs over the rows (axis 2). Each actor computes what its own
-    file computes: under onnxruntime the merged graph agrees with the files to float32 rounding
-    (about 1e-7), in one call. Dense forms (Gemm + batched MatMul on the flattened grid, or
-    block-diagonal weights without groups) were measured too and were slower or less accurate.
+    The first Conv maps the grid to all K*C channels (the actors' first layers stacked); each hidden
+    C -> C Conv is grouped (group = K), so actor k's channels see only actor k's; the last Conv
+    (K*C -> K) has block-diagonal weights, actor k's logits reading only its own C channels, and
+    Softmax runs over the rows (axis 2). The zeros add exact zeros, so each actor computes what its
+    own file computes: under onnxruntime the merged graph agrees with the files to float32 rounding
+    (about 1e-7), in one call. Measured for the shipped 3x16 actors, one grid, one thread: 27 us,
+    against 40 us with the last Conv grouped too (onnxruntime runs a group of one output channel
+    slowly) and 40 us with block-diagonal hidden layers (5x the multiply-adds). Gemm + batched
+    MatMul on the flattened grid was slower and less accurate still (docs/onnx.md).
     """
     shapes = {(w["variant"], tuple(x.shape for x in w["weights"])) for w in weights}
     if len(shapes) != 1:
@@ -133,7 +137,12 @@ def merged_model(weights: Sequence[dict], name: str = "smartbsp_actors") -> onnx
     layers = len(first["weights"])
     nodes = _conv_nodes(layers, first["variant"] == "paper", groups=len(weights))
     nodes.append(helper.make_node("Softmax", ["logits"], [OUTPUT_NAME], axis=2, name="softmax_rows"))
-    stacked_w = [np.concatenate([w["weights"][i] for w in weights], axis=0) for i in range(layers)]
+    stacked_w = [np.concatenate([w["weights"][i] for w in weights], axis=0) for i in range(layers - 1)]
+    k, channels = len(weights), first["weights"][-1].shape[1]
+    last = np.zeros((k, k * channels, 3, 3), dtype=np.float32)
+    for i, w in enumerate(weights):
+        last[i, i * channels:(i + 1) * channels] = w["weights"][-1][0]
+    stacked_w.append(last)
     stacked_o = [np.concatenate([w["offsets"][i] for w in weights], axis=0) for i in range(layers)]
     grid, probs = _io([len(weights), SECTORS, RINGS])
     return _model(helper.make_graph(nodes, name, [grid], [probs], initializer=_initializers(stacked_w, stacked_o)))
