@@ -38,7 +38,7 @@ class PlannerConfig:
     weights: CostWeights = CostWeights()
     samples: int = 101
     # A path collides when a sample lies within this many metres of an occupied cell: a car's width
-    # of margin the cells alone do not give (docs/twin.md: 0 collisions in 600 twin runs, against 1)
+    # of margin the cells alone do not give (docs/twin.md: 0 collisions in 500 twin runs, against 1)
     inflation: float = 0.05
     stop_zone_length_m: float = -1.0  # ahead of the LiDAR; < 0 means the grid's inner radius
     stop_zone_half_width_m: float = JETRACER.width_m / 2.0 + 0.03
