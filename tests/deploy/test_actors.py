@@ -263,8 +263,8 @@ def test_bench_smoke(models, tmp_path):
 def test_folder_from_another_exporter_runs_composed(tmp_path):
     """A contract folder from elsewhere (here torch's legacy exporter, no merged.onnx) loads and is composed."""
     import hashlib
-    import io
-    import warnings
+
+    from legacy_export import legacy_onnx
 
     torch = pytest.importorskip("torch")
     from training.networks import Actor
@@ -273,17 +273,9 @@ def test_folder_from_another_exporter_runs_composed(tmp_path):
     actors = [Actor("paper").eval() for _ in range(5)]
     entries = []
     for k, actor in enumerate(actors):
-        buf = io.BytesIO()
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                torch.onnx.export(actor, torch.ones(1, 1, 5, 5), buf, dynamo=False, opset_version=13,
-                                  input_names=["grid"], output_names=["probs"],
-                                  dynamic_axes={"grid": {0: "batch"}, "probs": {0: "batch"}})
-        except Exception as exc:  # deprecated exporter gone: nothing to compare with
-            pytest.skip(f"legacy torch.onnx exporter unavailable: {exc}")
-        (tmp_path / f"a{k}.onnx").write_bytes(buf.getvalue())
-        entries.append({"target_sector": k, "path": f"a{k}.onnx", "sha256": hashlib.sha256(buf.getvalue()).hexdigest()})
+        data = legacy_onnx(actor, batch_dim="batch")
+        (tmp_path / f"a{k}.onnx").write_bytes(data)
+        entries.append({"target_sector": k, "path": f"a{k}.onnx", "sha256": hashlib.sha256(data).hexdigest()})
     (tmp_path / "manifest.json").write_text(json.dumps({"format": "smartbsp.models/1", "grid": SPEC.to_dict(),
                                                         "actors": entries}))
     runtime = load_actors(tmp_path, SPEC)

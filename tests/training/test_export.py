@@ -1,13 +1,12 @@
 """ONNX export: the files follow the contract and compute what the torch actors compute."""
-import io
 import json
-import warnings
 
 import numpy as np
 import onnx
 import onnxruntime as ort
 import pytest
 import torch
+from legacy_export import legacy_onnx
 
 from smartbsp.cli import main
 from smartbsp.grid import GridSpec
@@ -127,21 +126,13 @@ def test_no_pad_nodes_for_tensorrt(exported):
 @pytest.mark.parametrize("architecture", ARCHITECTURES)
 def test_helper_graph_equals_legacy_exporter(architecture):
     actor = _actors(architecture, 9)[0].eval()
-    buf = io.BytesIO()
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            torch.onnx.export(actor, torch.ones(2, 1, 5, 5), buf, dynamo=False, opset_version=13,
-                              input_names=["grid"], output_names=["probs"],
-                              dynamic_axes={"grid": {0: "N"}, "probs": {0: "N"}})
-    except Exception as exc:  # the legacy exporter is deprecated; once it is gone this test has nothing to compare
-        pytest.skip(f"legacy torch.onnx exporter unavailable: {exc}")
-    legacy = onnx.load_from_string(buf.getvalue())
+    data = legacy_onnx(actor)
+    legacy = onnx.load_from_string(data)
     assert legacy.ir_version == 7 and legacy.opset_import[0].version == 13
     x = _grids(500, 1)
     ours = _session(onnx_graph.actor_model(onnx_graph.actor_weights(actor)).SerializeToString()).run(
         None, {"grid": x})[0]
-    np.testing.assert_allclose(ours, _session(buf.getvalue()).run(None, {"grid": x})[0], atol=1e-6, rtol=0)
+    np.testing.assert_allclose(ours, _session(data).run(None, {"grid": x})[0], atol=1e-6, rtol=0)
 
 
 def test_check_file_rejects_off_contract(tmp_path):
