@@ -30,7 +30,7 @@ from typing import Dict, List, Optional, Sequence, Tuple, Union
 import numpy as np
 import onnxruntime as ort
 
-from smartbsp.cli import InputError
+from smartbsp.errors import InputError
 from smartbsp.grid import RINGS, SECTORS, GridSpec
 from smartbsp.paths import probs_to_choices
 

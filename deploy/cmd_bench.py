@@ -24,7 +24,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from smartbsp.cli import InputError
+from smartbsp.errors import InputError
 from smartbsp.grid import scan_to_points
 
 log = logging.getLogger("smartbsp.bench")

@@ -69,7 +69,7 @@ def build_tracker(kind, speed, vehicle):
 
 
 def run(args) -> int:
-    from smartbsp.cli import InputError
+    from smartbsp.errors import InputError
     from smartbsp.grid import GridSpec
     from smartbsp.vehicle import JETRACER
 

@@ -11,24 +11,19 @@ import importlib.util
 import logging
 import sys
 
+from .errors import EXIT_INVALID_INPUT, InputError
+
 # name -> module; kept in the order a user meets them.
 COMMANDS = {
     "train": "training.cmd_train",
     "export": "training.cmd_export",
     "verify": "training.cmd_verify",
-    "evaluate": "smartbsp.cmd_evaluate",
+    "evaluate": "training.cmd_evaluate",
     "bench": "deploy.cmd_bench",
     "twin": "twin.cmd_twin",
     "hil": "twin.cmd_hil",
     "drive": "deploy.cmd_drive",
 }
-
-EXIT_INVALID_INPUT = 2
-
-
-class InputError(ValueError):
-    """Bad user input (file, field, frame). The CLI reports it in one line and exits with status 2."""
-
 
 def _available_commands():
     """Commands whose module exists in this installation (no placeholder commands are listed)."""

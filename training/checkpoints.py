@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from smartbsp.cli import InputError
+from smartbsp.errors import InputError
 from smartbsp.files import write_bytes_atomic
 from smartbsp.grid import RINGS, SECTORS, GridSpec
 

@@ -13,7 +13,7 @@ Examples:
 import dataclasses
 import logging
 
-from smartbsp.cli import InputError
+from smartbsp.errors import InputError
 
 log = logging.getLogger("smartbsp.train")
 

@@ -17,7 +17,7 @@ import dataclasses
 import logging
 import time
 
-from smartbsp.cli import InputError
+from smartbsp.errors import InputError
 
 log = logging.getLogger("smartbsp.verify")
 

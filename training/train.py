@@ -27,9 +27,9 @@ from typing import Callable, Optional
 import numpy as np
 import torch
 
-from smartbsp.cli import InputError
 from smartbsp.cost import CostWeights
 from smartbsp.datasets import make_grids
+from smartbsp.errors import InputError
 from smartbsp.evaluation import actor_planner, evaluate
 from smartbsp.grid import SECTORS, GridSpec
 from smartbsp.paths import PathSet

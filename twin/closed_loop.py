@@ -43,7 +43,7 @@ from deploy.tracker import (
     PurePursuitConfig,
     PurePursuitTracker,
 )
-from smartbsp.cli import InputError
+from smartbsp.errors import InputError
 from smartbsp.grid import GridSpec
 from smartbsp.lidar import LidarParams, body_to_world
 from twin.metrics import footprint_clearances, latency_percentiles_ms, mean_abs_curvature, path_length

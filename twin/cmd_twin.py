@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass, replace
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
-from smartbsp.cli import InputError
+from smartbsp.errors import InputError
 from smartbsp.files import write_json_atomic, write_text_atomic
 from twin.closed_loop import PLANNERS, TRACKERS, ClosedLoopConfig, RunResult, run_closed_loop
 from twin.world import World

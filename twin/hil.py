@@ -40,7 +40,7 @@ import numpy as np
 from deploy.emulators.can_board import CanBoardCommand, CanBoardState
 from deploy.emulators.jetracer_board import BoardCommand
 from deploy.emulators.rplidar import LidarState
-from smartbsp.cli import InputError
+from smartbsp.errors import InputError
 from smartbsp.lidar import beam_angles, body_to_world, filter_to_fov, world_to_body
 from smartbsp.vehicle import JETRACER, steer_from_yaw_rate
 from twin.closed_loop import PLANNERS, POINT_CELL_M, TRACKERS, RunResult, planner_spec, result_models

@@ -21,7 +21,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from smartbsp.cli import InputError
+from smartbsp.errors import InputError
 
 log = logging.getLogger(__name__)
 

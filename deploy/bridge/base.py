@@ -26,7 +26,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Optional, Tuple
 
-from smartbsp.cli import InputError
+from smartbsp.errors import InputError
 from smartbsp.vehicle import JETRACER, VehicleParams, clamp, yaw_rate_from_steer
 
 log = logging.getLogger(__name__)

@@ -22,7 +22,7 @@ __all__ = [
     "make_scan_source", "to_body_angle",
 ]
 
-from smartbsp.cli import InputError  # noqa: E402
+from smartbsp.errors import InputError  # noqa: E402
 
 
 class LidarSpecError(LidarError, InputError):

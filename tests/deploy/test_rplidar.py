@@ -37,7 +37,7 @@ from deploy.lidar.protocol import (
     encode_sample,
     request,
 )
-from smartbsp.cli import InputError
+from smartbsp.errors import InputError
 
 # Hand-written from the protocol description:
 # start sample, quality 15, angle 90.0 deg (q6 = 5760 = 0b10110100_0000000), 1000.0 mm (q2 4000 = 0x0FA0)

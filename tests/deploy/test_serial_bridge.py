@@ -23,7 +23,7 @@ from deploy.bridge import (
 )
 from deploy.bridge.jetracer_protocol import BoardParams, SteeringCoefficients, encode_velocity
 from deploy.emulators import EmulatedJetRacerBoard, PtyLink, TcpLink
-from smartbsp.cli import InputError
+from smartbsp.errors import InputError
 from smartbsp.vehicle import JETRACER, yaw_rate_from_steer
 
 FAST = BridgeParams(host_watchdog_s=0.3, status_timeout_s=0.15, reconnect_interval_s=0.05)

@@ -77,7 +77,7 @@ def test_interrupted_run_resumes_to_the_uninterrupted_result(tiny_run, tmp_path)
 
 
 def test_other_config_in_same_folder_is_refused_unless_restart(tiny_run, tmp_path):
-    from smartbsp.cli import InputError
+    from smartbsp.errors import InputError
 
     out = tmp_path / "run"
     train(TINY, out, eval_grids=0)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from smartbsp.cli import InputError
+from smartbsp.errors import InputError
 from twin.generators import GENERATORS, SHIPPED_SEEDS, SOLVABLE_CLEARANCE_M, generate, shipped_world_path
 from twin.world import (
     Box,

@@ -15,8 +15,8 @@ Examples:
 """
 import logging
 
-from .cli import InputError
-from .files import write_json_atomic
+from smartbsp.errors import InputError
+from smartbsp.files import write_json_atomic
 
 log = logging.getLogger("smartbsp.evaluate")
 
@@ -41,7 +41,7 @@ def add_arguments(parser):
 
 def _spec(args):
     """The grid geometry: the trained actors', or the flags' (missing flags: the paper's)."""
-    from .grid import GridSpec
+    from smartbsp.grid import GridSpec
 
     trained = None
     if args.models:
@@ -65,7 +65,7 @@ def _spec(args):
 
 
 def _planner(args, spec):
-    from .evaluation import actor_planner
+    from smartbsp.evaluation import actor_planner
 
     if args.models:
         from deploy.actors import load_actors
@@ -77,10 +77,10 @@ def _planner(args, spec):
 
 
 def run(args) -> int:
-    from .cost import CostWeights
-    from .datasets import make_grids
-    from .evaluation import evaluate, exact_planner
-    from .paths import PathSet
+    from smartbsp.cost import CostWeights
+    from smartbsp.datasets import make_grids
+    from smartbsp.evaluation import evaluate, exact_planner
+    from smartbsp.paths import PathSet
 
     spec = _spec(args)
     paths = PathSet(spec, CostWeights.preset(args.cost), inflation=args.inflation)
