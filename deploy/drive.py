@@ -18,10 +18,11 @@ from typing import Callable, Optional, Sequence, Tuple
 
 import numpy as np
 
+from smartbsp.frames import to_parent, wrap_angle
+
 from .bridge import BridgeDisconnectedError, BridgeTimeoutError
 from .lidar import LidarError
 from .navigator import Navigator, NavigatorConfig
-from .tracker import path_to_world, wrap_angle
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +80,7 @@ def pose_at(history: Sequence[OdometrySample], t: float) -> Tuple[float, float, 
 
 def goal_in_odometry_frame(start_pose: Sequence[float], goal_rel: Sequence[float]) -> np.ndarray:
     """A goal given relative to the car's pose at start -> the odometry frame."""
-    return path_to_world(np.asarray(goal_rel[:2], dtype=np.float64)[None], start_pose)[0]
+    return to_parent(np.asarray(goal_rel[:2], dtype=np.float64)[None], start_pose)[0]
 
 
 def drive(bridge, scans, planner, tracker, goal_rel: Sequence[float], config: DriveConfig = DriveConfig(),

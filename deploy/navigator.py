@@ -23,11 +23,11 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
+from smartbsp.frames import compose, to_child, to_parent
 from smartbsp.grid import SECTORS
 from smartbsp.vehicle import JETRACER
 
 from .planner import Plan, Planner
-from .tracker import path_to_world
 
 
 @dataclass(frozen=True)
@@ -75,13 +75,6 @@ class NavCommand:
 STOP_REASONS = ("goal", "blocked", "safety_stop", "no_scan")
 
 
-def world_to_frame(points_world: np.ndarray, pose: Sequence[float]) -> np.ndarray:
-    """World points [N, 2] -> the frame at `pose` (x, y, yaw)."""
-    p = np.asarray(points_world, dtype=np.float64).reshape(-1, 2) - np.asarray(pose[:2], dtype=np.float64)
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    return np.stack([c * p[:, 0] + s * p[:, 1], -s * p[:, 0] + c * p[:, 1]], axis=1)
-
-
 class Navigator:
     """Algorithm 1 in a loop: `update(pose, dt, scan)` -> NavCommand."""
 
@@ -91,6 +84,7 @@ class Navigator:
         self.tracker = tracker
         self.config = config
         self.goal = np.asarray(goal_world[:2], dtype=np.float64)
+        self._planning_in_body = (*config.planning_origin_m, 0.0)  # the planning frame's pose in `body`
         self.path_world: Optional[np.ndarray] = None
         self.plan: Optional[Plan] = None
         self.plan_latencies_s = []
@@ -108,9 +102,7 @@ class Navigator:
 
     def planning_pose(self, pose: Sequence[float]) -> Tuple[float, float, float]:
         """World pose of the planning frame (the LiDAR's position, the body's heading)."""
-        ox, oy = self.config.planning_origin_m
-        c, s = math.cos(pose[2]), math.sin(pose[2])
-        return pose[0] + c * ox - s * oy, pose[1] + s * ox + c * oy, pose[2]
+        return compose(pose, self._planning_in_body)
 
     def distance_to_goal(self, pose: Sequence[float]) -> float:
         return float(math.hypot(self.goal[0] - pose[0], self.goal[1] - pose[1]))
@@ -122,15 +114,14 @@ class Navigator:
 
     def _replan(self, scan_points_body: np.ndarray, scan_pose: Sequence[float]) -> Plan:
         frame = self.planning_pose(scan_pose)
-        ox, oy = self.config.planning_origin_m
-        points = np.asarray(scan_points_body, dtype=np.float64).reshape(-1, 2) - np.array([ox, oy])
-        goal = world_to_frame(self.goal[None], frame)[0]
+        points = to_child(scan_points_body, self._planning_in_body)
+        goal = to_child(self.goal[None], frame)[0]
         t0 = time.perf_counter()
         plan = self.planner.plan(points, goal)
         self.plan_latencies_s.append(time.perf_counter() - t0)
         self.replans += 1
         self.plan = plan
-        self.path_world = path_to_world(plan.path, frame)
+        self.path_world = to_parent(plan.path, frame)
         self._path_length = float(np.sum(np.hypot(*np.diff(self.path_world, axis=0).T)))
         self._driven = 0.0
         self.tracker.reset()
@@ -182,7 +173,7 @@ class Navigator:
         r = self.config.recovery
         if not r.enabled or self._recovery_attempts >= r.max_attempts or not self.rear_clear():
             return False
-        goal = world_to_frame(self.goal[None], pose)[0]
+        goal = to_child(self.goal[None], pose)[0]
         bearing = math.atan2(goal[1], goal[0])
         if abs(bearing) > math.radians(5.0):
             side = math.copysign(1.0, bearing)

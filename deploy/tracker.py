@@ -1,7 +1,7 @@
 """Path trackers for the car and the differential-drive robot (numpy only, Python 3.8).
 
 Input: a path [S, 2] in the world frame (e.g. the planner's body-frame path put in the world with
-`path_to_world` at the pose it was planned from) and the current pose (x, y, yaw) of the body frame
+`smartbsp.frames.to_parent` at the pose it was planned from) and the current pose (x, y, yaw) of the body frame
 (rear-axle centre for the car). Output: (speed m/s, steer rad) for the car, (speed m/s, yaw rate
 rad/s) for the diffdrive robot.
 
@@ -19,17 +19,7 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
-
-def wrap_angle(a: float) -> float:
-    """Angle in [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def path_to_world(path_body: np.ndarray, pose: Sequence[float]) -> np.ndarray:
-    """Body-frame path [S, 2] planned at `pose` (x, y, yaw) -> world frame."""
-    p = np.asarray(path_body, dtype=np.float64).reshape(-1, 2)
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    return np.stack([pose[0] + c * p[:, 0] - s * p[:, 1], pose[1] + s * p[:, 0] + c * p[:, 1]], axis=1)
+from smartbsp.frames import wrap_angle
 
 
 def _check_path(path: np.ndarray) -> np.ndarray:

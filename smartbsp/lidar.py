@@ -14,6 +14,8 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
+from .frames import compose
+
 
 @dataclass(frozen=True)
 class LidarParams:
@@ -77,11 +79,7 @@ def beam_angles(params: LidarParams) -> np.ndarray:
 
 def mount_pose_world(pose: Sequence[float], params: LidarParams) -> Tuple[float, float, float]:
     """(x, y, yaw) of the sensor in the world for a body pose (x, y, yaw) in the world."""
-    x, y, yaw = float(pose[0]), float(pose[1]), float(pose[2])
-    c, s = math.cos(yaw), math.sin(yaw)
-    return (x + c * params.mount_x_m - s * params.mount_y_m,
-            y + s * params.mount_x_m + c * params.mount_y_m,
-            yaw + params.mount_yaw_rad)
+    return compose(pose, (params.mount_x_m, params.mount_y_m, params.mount_yaw_rad))
 
 
 def ray_endpoints(pose: Sequence[float], params: LidarParams, z: Optional[float] = None):
@@ -161,18 +159,3 @@ def filter_to_fov(points: np.ndarray, fov_rad: float, range_m: float,
     bearing = np.arctan2(d_f[:, 1], d_f[:, 0])
     keep = finite & (dist <= range_m) & (np.abs(bearing) <= fov_rad / 2.0 + 1e-12)
     return pts[keep]
-
-
-def body_to_world(points: np.ndarray, pose: Sequence[float]) -> np.ndarray:
-    """Body-frame points [N, 2] -> world frame for a body pose (x, y, yaw)."""
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    return np.stack([pose[0] + c * pts[:, 0] - s * pts[:, 1], pose[1] + s * pts[:, 0] + c * pts[:, 1]], axis=1)
-
-
-def world_to_body(points: np.ndarray, pose: Sequence[float]) -> np.ndarray:
-    """World-frame points [N, 2] -> body frame for a body pose (x, y, yaw)."""
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    dx, dy = pts[:, 0] - pose[0], pts[:, 1] - pose[1]
-    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)

@@ -44,8 +44,9 @@ from deploy.tracker import (
     PurePursuitTracker,
 )
 from smartbsp.errors import InputError
+from smartbsp.frames import to_parent
 from smartbsp.grid import GridSpec
-from smartbsp.lidar import LidarParams, body_to_world
+from smartbsp.lidar import LidarParams
 from twin.metrics import footprint_clearances, latency_percentiles_ms, mean_abs_curvature, path_length
 from twin.sim import Twin, TwinConfig
 from twin.timing import Timing
@@ -325,7 +326,7 @@ def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gu
         if cmd.stop_reason is not None:
             stops[cmd.stop_reason] += 1
         if view is not None and len(view):
-            points_seen.append(body_to_world(view, scan.pose))
+            points_seen.append(to_parent(view, scan.pose))
         if cmd.replanned and cmd.plan is not None and cmd.plan.ok:
             paths.append(nav.path_world.copy())
         twin.command(cmd.speed, cmd.steer)

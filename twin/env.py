@@ -26,7 +26,8 @@ from typing import Any, Dict, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from smartbsp.lidar import LidarParams, world_to_body
+from smartbsp.frames import to_child
+from smartbsp.lidar import LidarParams
 from twin.sim import Twin, TwinConfig
 from twin.world import World
 
@@ -144,6 +145,6 @@ class TwinEnv:
         max_range = twin.lidar.params.max_range_m
         ranges = np.where(np.isfinite(scan.ranges), scan.ranges, max_range).astype(np.float32)
         goal = np.asarray(self.world.goal, dtype=np.float64)
-        goal_body = world_to_body(goal[None], scan.pose)[0]
+        goal_body = to_child(goal[None], scan.pose)[0]
         return {"scan": ranges, "pose": np.asarray(scan.pose, dtype=np.float32),
                 "goal": goal.astype(np.float32), "goal_body": goal_body.astype(np.float32)}

@@ -41,7 +41,8 @@ from deploy.emulators.can_board import CanBoardCommand, CanBoardState
 from deploy.emulators.jetracer_board import BoardCommand
 from deploy.emulators.rplidar import LidarState
 from smartbsp.errors import InputError
-from smartbsp.lidar import beam_angles, body_to_world, filter_to_fov, world_to_body
+from smartbsp.frames import to_child, to_parent, wrap_angle
+from smartbsp.lidar import beam_angles, filter_to_fov
 from smartbsp.vehicle import JETRACER, steer_from_yaw_rate
 from twin.closed_loop import PLANNERS, POINT_CELL_M, TRACKERS, RunResult, planner_spec, result_models
 from twin.metrics import footprint_clearances, latency_percentiles_ms, mean_abs_curvature, path_length
@@ -103,10 +104,6 @@ class HilResult:
         data = self.run.to_json()
         data.update(self.extras)
         return data
-
-
-def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -211,7 +208,7 @@ class TwinHardware:
         set_l = int(round((command.vx - command.yaw_rate * track / 2.0) * 1000.0))
         set_r = int(round((command.vx + command.yaw_rate * track / 2.0) * 1000.0))
         return BoardStatus(gyro=(0.0, 0.0, s.yaw_rate), accel=(0.0, 0.0, 9.8), angles_deg=(0.0, 0.0, math.degrees(yaw)),
-                           x=x, y=y, yaw=yaw, d_x=dx, d_y=dy, d_yaw=_wrap(yaw - pyaw),
+                           x=x, y=y, yaw=yaw, d_x=dx, d_y=dy, d_yaw=wrap_angle(yaw - pyaw),
                            wheel_speed_left=left, wheel_speed_right=right,
                            wheel_setpoint_left=set_l, wheel_setpoint_right=set_r)
 
@@ -236,9 +233,9 @@ class TwinHardware:
         tw = self.twin
         pose = tw.pose()
         sx, sy, syaw = self.world.start
-        odom_xy = world_to_body(np.array([pose[:2]]), (sx, sy, syaw))[0]
+        odom_xy = to_child(np.array([pose[:2]]), (sx, sy, syaw))[0]
         v, _, w = tw.vehicle.velocity()
-        return _State(tw.time_s, pose, (float(odom_xy[0]), float(odom_xy[1]), _wrap(pose[2] - syaw)), v, w,
+        return _State(tw.time_s, pose, (float(odom_xy[0]), float(odom_xy[1]), wrap_angle(pose[2] - syaw)), v, w,
                       float(tw.vehicle.steer))
 
     def _main(self) -> None:
@@ -351,10 +348,10 @@ class _RecordingPlanner:
         self.latencies_s.append(time.perf_counter() - t0)
         self.last_source = plan.source
         if plan.ok:
-            self.paths.append(body_to_world(plan.path, frame))
+            self.paths.append(to_parent(plan.path, frame))
         view = filter_to_fov(points_body, self._fov, self._range)
         if len(view):
-            self.points.append(body_to_world(view, frame))
+            self.points.append(to_parent(view, frame))
         return plan
 
 
@@ -495,7 +492,7 @@ class _Emulators:
 
 
 def _goal_in_start_frame(world: World) -> Tuple[float, float]:
-    g = world_to_body(np.array([world.goal]), world.start)[0]
+    g = to_child(np.array([world.goal]), world.start)[0]
     return float(g[0]), float(g[1])
 
 
@@ -634,7 +631,7 @@ def _result(world, world_file, planner, models, config, seed, hw: TwinHardware, 
         last_source=rec.last_source, recoveries=drive_result.recoveries if drive_result is not None else 0)
     odo = vehicle.bridge.odometry if vehicle.bridge is not None else None
     if odo is not None and len(traj):
-        believed = body_to_world(np.array([[odo.x, odo.y]]), world.start)[0]
+        believed = to_parent(np.array([[odo.x, odo.y]]), world.start)[0]
         extras["odometry_error_m"] = round(float(math.hypot(believed[0] - x, believed[1] - y)), 4)
     extras.update({
         "drive_outcome": ("error" if vehicle.error is not None else

@@ -3,11 +3,11 @@
 Everything works on the trajectory recorded at every control tick, after the run, so the loop itself
 pays nothing for it.
 """
-import math
 from typing import Dict, Sequence
 
 import numpy as np
 
+from smartbsp.frames import wrap_angle
 from twin.world import WorldGeometry, points_in_polygon
 
 CURVATURE_SPACING_M = 0.05  # arc-length spacing the driven path is resampled at for its curvature
@@ -47,7 +47,7 @@ def mean_abs_curvature(xy: np.ndarray, spacing: float = CURVATURE_SPACING_M) -> 
         return 0.0
     d = np.diff(p, axis=0)
     heading = np.arctan2(d[:, 1], d[:, 0])
-    turn = np.abs((np.diff(heading) + math.pi) % (2.0 * math.pi) - math.pi)
+    turn = np.abs(wrap_angle(np.diff(heading)))
     return float(np.mean(turn / spacing))
 
 

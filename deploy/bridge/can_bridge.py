@@ -12,6 +12,7 @@ import os
 import time
 from typing import Callable, Optional
 
+from smartbsp.frames import wrap_angle
 from smartbsp.vehicle import VehicleParams
 
 from .base import BridgeDisconnectedError, BridgeParams, MotorBridge, Odometry
@@ -62,7 +63,7 @@ class CanOdometry:
         mid = self.yaw + 0.5 * w * dt
         self.x += speed * math.cos(mid) * dt
         self.y += speed * math.sin(mid) * dt
-        self.yaw = math.atan2(math.sin(self.yaw + w * dt), math.cos(self.yaw + w * dt))
+        self.yaw = wrap_angle(self.yaw + w * dt)
         return Odometry(self.x, self.y, self.yaw, speed, w, t)
 
 

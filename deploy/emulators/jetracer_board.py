@@ -28,6 +28,7 @@ from deploy.bridge.jetracer_protocol import (
     decode_velocity,
     encode_status,
 )
+from smartbsp.frames import wrap_angle
 
 from .device import EmulatedDevice
 from .links import ByteLink
@@ -44,10 +45,6 @@ class BoardCommand:
     yaw_rate: float = 0.0
     stamp: float = 0.0
     watchdog: bool = False  # True when zeroed by the board's watchdog
-
-
-def _wrap(angle: float) -> float:
-    return math.atan2(math.sin(angle), math.cos(angle))
 
 
 class KinematicBoardModel:
@@ -72,7 +69,7 @@ class KinematicBoardModel:
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         self.x += c * dx_body - s * dy_body
         self.y += s * dx_body + c * dy_body
-        self.yaw = _wrap(self.yaw + dyaw)
+        self.yaw = wrap_angle(self.yaw + dyaw)
         left = int(round((v - w * self.track_m / 2.0) * 1000.0))
         right = int(round((v + w * self.track_m / 2.0) * 1000.0))
         return BoardStatus(

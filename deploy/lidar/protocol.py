@@ -10,6 +10,8 @@ import struct
 from dataclasses import dataclass
 from typing import List, Optional, Tuple
 
+from smartbsp.frames import wrap_angle
+
 SYNC = 0xA5
 DESCRIPTOR_SYNC = b"\xa5\x5a"
 DESCRIPTOR_LENGTH = 7
@@ -115,8 +117,7 @@ def encode_sample(start: bool, quality: int, angle_deg: float, distance_mm: floa
 
 def to_body_angle(angle_deg_cw: float, mount_yaw_rad: float = 0.0) -> float:
     """RPLIDAR clockwise degrees -> body-frame radians, counter-clockwise, in [-pi, pi)."""
-    a = mount_yaw_rad - math.radians(angle_deg_cw)
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+    return wrap_angle(mount_yaw_rad - math.radians(angle_deg_cw))
 
 
 SAMPLE_REJECTS = ("bad_start_flag", "bad_check_bit", "bad_angle")

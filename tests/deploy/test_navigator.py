@@ -4,9 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from deploy.navigator import Navigator, NavigatorConfig, world_to_frame
+from deploy.navigator import Navigator, NavigatorConfig
 from deploy.planner import Planner
-from deploy.tracker import PurePursuitTracker, path_to_world
+from deploy.tracker import PurePursuitTracker
+from smartbsp.frames import to_child, to_parent
 from smartbsp.grid import GridSpec
 
 L = 0.145
@@ -26,12 +27,6 @@ class RecordingPlanner(Planner):
     def plan(self, points_body, goal_body):
         self.calls.append((np.array(points_body), tuple(goal_body)))
         return super().plan(points_body, goal_body)
-
-
-def test_world_to_frame_inverts_path_to_world():
-    pose = (1.0, -2.0, 0.7)
-    pts = np.random.default_rng(0).normal(size=(10, 2))
-    np.testing.assert_allclose(world_to_frame(path_to_world(pts, pose), pose), pts, atol=1e-12)
 
 
 def test_replans_every_tenth_of_the_path_and_reaches_goal():
@@ -115,14 +110,14 @@ def test_recovery_backs_up_turning_toward_the_goal_then_replans():
         new = step(pose, cmd.speed, cmd.steer)
         backed += math.hypot(new[0] - pose[0], new[1] - pose[1])
         pose = new
-        world_scan = world_to_frame(path_to_world(blocked_scan(), (0, 0, 0)), pose)  # the static wall
+        world_scan = to_child(to_parent(blocked_scan(), (0, 0, 0)), pose)  # the static wall
         cmd = nav.update(pose, DT, world_scan if ticks % 5 == 0 else None)
         ticks += 1
     assert nav.recoveries == 1 and nav.replans == 1  # no replanning while backing up
     assert 0.4 <= backed <= 0.4 + 0.15 * DT + 1e-9
     assert pose[0] < -0.3 and pose[2] > 0.3  # backed up and turned left
     assert cmd.speed == 0.0 and nav.plan is None  # waits for the next scan to plan again
-    cmd = nav.update(pose, DT, world_to_frame(path_to_world(blocked_scan(), (0, 0, 0)), pose))
+    cmd = nav.update(pose, DT, to_child(to_parent(blocked_scan(), (0, 0, 0)), pose))
     assert cmd.replanned
 
 

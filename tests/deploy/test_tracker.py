@@ -12,9 +12,8 @@ from deploy.tracker import (
     PurePursuitTracker,
     cross_track_error,
     lookahead_point,
-    path_to_world,
-    wrap_angle,
 )
+from smartbsp.frames import to_parent, wrap_angle
 
 L = 0.145
 DT = 0.02  # 50 Hz control
@@ -94,7 +93,7 @@ def test_lookahead_and_frames():
     np.testing.assert_allclose(lookahead_point(path, (0.5, 0.1), 0.3), [0.8, 0.0])
     np.testing.assert_allclose(lookahead_point(path, (0.9, 0.0), 0.5), [1.0, 0.4])
     np.testing.assert_allclose(lookahead_point(path, (1.0, 0.9), 0.5), [1.0, 1.4])  # extrapolated
-    world = path_to_world(np.array([[1.0, 0.0], [0.0, 1.0]]), (2.0, 3.0, math.pi / 2))
+    world = to_parent(np.array([[1.0, 0.0], [0.0, 1.0]]), (2.0, 3.0, math.pi / 2))
     np.testing.assert_allclose(world, [[2.0, 4.0], [1.0, 3.0]], atol=1e-12)
     with pytest.raises(ValueError):
         lookahead_point(np.zeros((1, 2)), (0, 0), 0.3)

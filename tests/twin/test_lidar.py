@@ -4,15 +4,14 @@ import math
 import numpy as np
 import pytest
 
+from smartbsp.frames import to_child, to_parent
 from smartbsp.lidar import (
     LidarParams,
     beam_angles,
-    body_to_world,
     corrupt_ranges,
     filter_to_fov,
     mount_pose_world,
     ranges_to_body_points,
-    world_to_body,
 )
 from twin.lidar import BulletLidar
 from twin.sim import Twin, TwinConfig
@@ -74,7 +73,7 @@ def test_golden_scan_matches_analytic_distances(client, mount_yaw):
     # hit / no-hit agree except possibly a grazing beam at an obstacle's edge
     assert np.sum(np.isfinite(ranges) != np.isfinite(expected)) <= 2
     # in the body frame the points lie on the obstacles whatever the mount yaw
-    pts_world = body_to_world(ranges_to_body_points(ranges, params), POSE)
+    pts_world = to_parent(ranges_to_body_points(ranges, params), POSE)
     from twin.world import WorldGeometry
 
     assert np.max(WorldGeometry(WORLD).distance(pts_world)) < TOL_M
@@ -150,7 +149,7 @@ def test_beam_angles_and_frames():
     np.testing.assert_allclose(beam_angles(part), [-math.pi / 2, 0.0, math.pi / 2])
     pts = np.array([[1.0, 2.0], [-0.5, 0.3]])
     pose = (0.4, -1.0, 1.1)
-    np.testing.assert_allclose(world_to_body(body_to_world(pts, pose), pose), pts, atol=1e-12)
+    np.testing.assert_allclose(to_child(to_parent(pts, pose), pose), pts, atol=1e-12)
     # mount offset: with the sensor 0.06 m ahead and facing back, a 1 m return on sensor beam
     # "-180 deg" (straight back for the sensor) is 1.06 m ahead of the body origin
     back = LidarParams(beams=4, mount_x_m=0.06, mount_yaw_rad=math.pi)
