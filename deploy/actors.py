@@ -1,6 +1,6 @@
 """The five actors under onnxruntime: load a models folder, check it against the contract, run all five at once.
 
-A models folder (DESIGN.md, "ONNX actor files") holds `manifest.json` and one ONNX file per actor:
+A models folder (docs/onnx.md, "The contract") holds `manifest.json` and one ONNX file per actor:
 input `grid` float32 [N,1,5,5], output `probs` float32 [N,5,5], dynamic batch, opset 13, IR version 7,
 no external data. `load_actors` checks all of it (manifest format, grid geometry against the
 configured sensor, the five target sectors, every file's sha256, opset, IR version, names, shapes,

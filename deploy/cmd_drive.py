@@ -28,7 +28,8 @@ def add_arguments(parser):
     parser.add_argument("--providers", default="CPUExecutionProvider",
                         help="comma-separated onnxruntime providers, e.g. "
                              "TensorrtExecutionProvider,CUDAExecutionProvider")
-    parser.add_argument("--tracker", choices=["pid", "pure_pursuit"], default="pure_pursuit")
+    parser.add_argument("--tracker", choices=["pure_pursuit", "pid"], default="pure_pursuit",
+                        help="path tracker (default pure_pursuit; pid: the paper's heading PID)")
     parser.add_argument("--speed", type=float, default=0.3, help="cruise speed, m/s (default 0.3)")
     parser.add_argument("--fov-deg", type=float, default=100.0, help="planner field of view (default 100)")
     parser.add_argument("--range-m", type=float, default=3.0, help="planner range (default 3.0)")
@@ -43,31 +44,6 @@ def add_arguments(parser):
     parser.add_argument("--time-limit", type=float, default=300.0, help="seconds (default 300)")
 
 
-def build_planner(kind, models, spec, providers=None):
-    """The Algorithm-1 planner with the given models, or else the shipped ones trained for `spec`
-    (`deploy.actors.shipped_models_for`), or the exact planner alone."""
-    from .planner import Planner, PlannerConfig
-
-    actors = None
-    if kind == "smartbsp":
-        from .actors import load_actors, shipped_models_for
-
-        folder = models if models else shipped_models_for(spec)
-        actors = load_actors(folder, spec, providers)
-        log.info("planner smartbsp: models %s (grid fov %g deg / range %g m%s)", folder, spec.fov_deg, spec.range_m,
-                 "" if models else ", the shipped models for this sensor")
-    return Planner(actors, PlannerConfig(spec=spec))
-
-
-def build_tracker(kind, speed, vehicle):
-    from .tracker import PIDHeadingTracker, PIDTrackerConfig, PurePursuitConfig, PurePursuitTracker
-
-    if kind == "pid":
-        return PIDHeadingTracker(PIDTrackerConfig(speed_mps=speed, max_steer_rad=vehicle.max_steer_rad))
-    return PurePursuitTracker(PurePursuitConfig(speed_mps=speed, wheelbase_m=vehicle.wheelbase_m,
-                                                max_steer_rad=vehicle.max_steer_rad))
-
-
 def run(args) -> int:
     from smartbsp.errors import InputError
     from smartbsp.grid import GridSpec
@@ -76,7 +52,7 @@ def run(args) -> int:
     from .bridge import make_bridge, sigterm_raises
     from .drive import DriveConfig, describe, drive
     from .lidar import RPLidarParams, make_scan_source
-    from .navigator import NavigatorConfig
+    from .stack import build_planner, build_tracker, navigator_config
 
     if not 0 < args.speed <= JETRACER.max_speed_mps:
         raise InputError(f"--speed must be in (0, {JETRACER.max_speed_mps}] m/s, got {args.speed}")
@@ -84,15 +60,15 @@ def run(args) -> int:
                                  math.degrees(JETRACER.lidar_mount_yaw_rad))
     try:
         spec = GridSpec(fov_deg=args.fov_deg, range_m=args.range_m)
-        nav = NavigatorConfig(replan_fraction=args.replan_fraction, goal_tolerance_m=args.goal_tolerance,
-                              planning_origin_m=(mount[0], mount[1]))
+        nav = navigator_config(JETRACER, mount[:2], args.goal_tolerance, args.replan_fraction)
         config = DriveConfig(time_limit_s=args.time_limit, lidar_offset_m=(mount[0], mount[1]))
         lidar_params = RPLidarParams(mount_yaw_rad=math.radians(mount[2]),
                                      reconnect_timeout_s=args.lidar_reconnect_timeout)
     except ValueError as exc:
         raise InputError(str(exc)) from None
-    planner = build_planner(args.planner, args.models, spec, [p for p in args.providers.split(",") if p])
-    tracker = build_tracker(args.tracker, args.speed, JETRACER)
+    planner = build_planner(args.planner, spec, JETRACER, args.models,
+                            providers=[p for p in args.providers.split(",") if p])
+    tracker = build_tracker(args.tracker, JETRACER, args.speed)
     scan_source = make_scan_source(args.lidar, lidar_params)
     with sigterm_raises(), make_bridge(args.bridge, JETRACER) as bridge, scan_source as scans:
         result = drive(bridge, scans, planner, tracker, args.goal, config, nav)

@@ -20,6 +20,7 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 
 from smartbsp.frames import wrap_angle
+from smartbsp.vehicle import JETRACER, PAPER_DIFFDRIVE, DiffDriveParams, VehicleParams
 
 
 def _check_path(path: np.ndarray) -> np.ndarray:
@@ -81,19 +82,18 @@ class PIDTrackerConfig:
     ki: float = 0.0
     kd: float = 0.05
     integral_limit: float = 0.5  # |integral of heading error| (rad s) is clipped to this
-    max_steer_rad: float = 0.6
+    vehicle: VehicleParams = JETRACER  # the steering limit
 
     @property
     def output_limit(self) -> float:
-        return self.max_steer_rad
+        return self.vehicle.max_steer_rad
 
 
 @dataclass(frozen=True)
 class PurePursuitConfig:
     speed_mps: float = 0.3
     lookahead_m: float = 0.3
-    wheelbase_m: float = 0.145
-    max_steer_rad: float = 0.6
+    vehicle: VehicleParams = JETRACER  # the wheelbase and the steering limit
 
 
 @dataclass(frozen=True)
@@ -106,11 +106,11 @@ class DiffDriveTrackerConfig:
     ki: float = 0.0
     kd: float = 0.05
     integral_limit: float = 0.5
-    max_yaw_rate_radps: float = 2.0
+    vehicle: DiffDriveParams = PAPER_DIFFDRIVE  # the yaw-rate limit
 
     @property
     def output_limit(self) -> float:
-        return self.max_yaw_rate_radps
+        return self.vehicle.max_yaw_rate_radps
 
 
 class _HeadingPID:
@@ -159,14 +159,14 @@ class PurePursuitTracker:
         """Pure pursuit has no state; present for symmetry with the PID tracker."""
 
     def update(self, path: np.ndarray, pose: Sequence[float], dt: float = 0.0) -> Tuple[float, float]:
-        c = self.config
+        c, car = self.config, self.config.vehicle
         target = lookahead_point(path, pose, c.lookahead_m)
         alpha = _bearing_error(target, pose)
         ld = max(math.hypot(target[0] - pose[0], target[1] - pose[1]), 1e-6)
         if abs(alpha) > math.pi / 2.0:  # target behind: sin(alpha) would shrink; turn at full lock
-            return c.speed_mps, math.copysign(c.max_steer_rad, alpha)
-        steer = math.atan2(2.0 * c.wheelbase_m * math.sin(alpha), ld)
-        return c.speed_mps, _clamp(steer, -c.max_steer_rad, c.max_steer_rad)
+            return c.speed_mps, math.copysign(car.max_steer_rad, alpha)
+        steer = math.atan2(2.0 * car.wheelbase_m * math.sin(alpha), ld)
+        return c.speed_mps, _clamp(steer, -car.max_steer_rad, car.max_steer_rad)
 
 
 class DiffDrivePIDTracker(PIDHeadingTracker):

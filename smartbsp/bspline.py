@@ -1,7 +1,7 @@
 """Cubic B-spline paths over control points, evaluated with precomputed basis matrices.
 
 The planner's path is the clamped cubic B-spline with uniform knots [0,0,0,0,1,2,3,3,3,3] over six
-control points A1..A6 (DESIGN.md), so it starts at A1, ends at A6, and the basis matrices depend
+control points A1..A6 (docs/planner.md), so it starts at A1, ends at A6, and the basis matrices depend
 only on the sample parameters: computed once, every path is one matrix product.
 """
 from functools import lru_cache

@@ -1,6 +1,6 @@
 """The 5x5 polar grid: geometry from the sensor's field of view and range, and scan binning.
 
-Conventions (DESIGN.md): body frame x forward, y left, angles counter-clockwise. Grid array
+Conventions (docs/planner.md): body frame x forward, y left, angles counter-clockwise. Grid array
 float32 [5, 5] = [sector row, ring column]; row 0 is the leftmost sector (+fov/2 side), column 0
 the nearest ring; 1.0 free, 0.0 occupied. Rings are R/6 wide and the innermost (0..R/6) is dropped.
 

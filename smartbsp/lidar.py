@@ -1,6 +1,6 @@
 """2-D LiDAR geometry in plain numpy: beam angles, ray endpoints, noise, scan -> body-frame points.
 
-Frames (DESIGN.md, REP 103): x forward, y left, angles counter-clockwise. A scan is an array of
+Frames (smartbsp/frames.py, REP 103): x forward, y left, angles counter-clockwise. A scan is an array of
 ranges, one per beam; beam ``i`` points at ``beam_angles(params)[i]`` in the *sensor* frame, which
 sits at ``(mount_x, mount_y)`` in the body frame, rotated by ``mount_yaw``. A range is NaN when the
 beam gave no valid return (nothing within range, closer than the minimum range, or a dropout).

@@ -42,6 +42,12 @@ class VehicleParams:
         return self.length_m / 2.0 - self.body_center_x_m
 
 
+    @property
+    def steering(self) -> str:
+        """What the command's second value is: a steering angle."""
+        return "ackermann"
+
+
 JETRACER = VehicleParams()
 
 
@@ -72,8 +78,14 @@ class DiffDriveParams:
     def rear_overhang_m(self) -> float:
         return self.length_m / 2.0 - self.body_center_x_m
 
+    @property
+    def steering(self) -> str:
+        """What the command's second value is: a yaw rate."""
+        return "yaw_rate"
+
 
 PAPER_DIFFDRIVE = DiffDriveParams()
+VEHICLES = {"jetracer": JETRACER, "diffdrive": PAPER_DIFFDRIVE}  # by the name a world file gives
 
 
 def diffdrive_wheel_speeds(speed: float, yaw_rate: float, wheel_separation: float, wheel_radius: float):

@@ -16,7 +16,7 @@ and between layers relu(z) - 1 = max(z - 1, -1) is a Clip at -1 of a Conv whose 
 includes the -1. The same function up to float32 rounding (a few 1e-7 on probs), and each layer is
 one Conv with its bias and activation, which onnxruntime fuses into a single kernel (docs/onnx.md).
 
-Graph of one actor with L conv layers (DESIGN.md, "ONNX actor files"; L = 2 for the paper):
+Graph of one actor with L conv layers (docs/onnx.md, "The contract"; L = 2 for the paper):
   grid [N,1,5,5] -> Sub(1) -> Conv(3x3, zero pads, folded bias) -> Clip(-1, max) -> ...
   -> Conv(1, 3x3, zero pads, folded bias) [-> Relu for the `paper` variant] -> Reshape [N,5,5]
   -> Softmax(axis=1) -> probs

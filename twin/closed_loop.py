@@ -20,7 +20,7 @@ only decides the outcome:
 - "stuck": the distance to the goal has not improved by `stuck_progress_m` for `stuck_time_s`
   (also how a run that the planner keeps stopped because it sees no way through ends).
 
-`run_closed_loop` returns a frozen RunResult: the DESIGN.md result keys (`to_json()`), plus the
+`run_closed_loop` returns a frozen RunResult: the result.json keys of docs/twin.md (`to_json()`), plus the
 driven trajectory, the LiDAR points the planner saw (world frame) and every planned path (world
 frame) for the picture (twin/plot.py). docs/twin.md describes every field.
 """
@@ -33,30 +33,21 @@ from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
-from deploy.navigator import STOP_REASONS, Navigator, NavigatorConfig, RecoveryConfig
-from deploy.planner import SOURCES, Planner, PlannerConfig
-from deploy.tracker import (
-    DiffDrivePIDTracker,
-    DiffDriveTrackerConfig,
-    PIDHeadingTracker,
-    PIDTrackerConfig,
-    PurePursuitConfig,
-    PurePursuitTracker,
-)
+from deploy.navigator import STOP_REASONS, Navigator
+from deploy.planner import SOURCES, PlannerConfig
+from deploy.stack import PLANNERS, build_planner, build_tracker, models_label, navigator_config, tracker_name
 from smartbsp.errors import InputError
 from smartbsp.frames import to_parent
 from smartbsp.grid import GridSpec
 from smartbsp.lidar import LidarParams
+from smartbsp.vehicle import VEHICLES
 from twin.metrics import footprint_clearances, latency_percentiles_ms, mean_abs_curvature, path_length
 from twin.sim import Twin, TwinConfig
 from twin.timing import Timing
-from twin.vehicle import VEHICLE_PARAMS
 from twin.world import World
 
 log = logging.getLogger(__name__)
 
-PLANNERS = ("smartbsp", "exact")
-TRACKERS = ("pid", "pure_pursuit")
 OUTCOMES = ("reached", "collision", "timeout", "stuck")
 RESULT_KEYS = ("reached", "collided", "outcome", "sim_time_s", "path_length_m", "min_clearance_m",
                "mean_abs_curvature", "replans", "fallbacks", "plan_latency_ms", "real_time_factor")
@@ -126,7 +117,7 @@ class RunResult:
         return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else float("inf")
 
     def to_json(self) -> Dict[str, Any]:
-        """result.json: the DESIGN.md keys first, then the extras (docs/twin.md)."""
+        """result.json: the contract's keys (docs/twin.md) first, then the extras (docs/twin.md)."""
         return {
             "reached": self.reached, "collided": self.collided, "outcome": self.outcome,
             "sim_time_s": _round(self.sim_time_s), "path_length_m": _round(self.path_length_m),
@@ -165,97 +156,50 @@ def planner_spec(world: World) -> GridSpec:
     return GridSpec(fov_deg=fov, range_m=rng)
 
 
-_ACTORS_CACHE: Dict[Tuple[str, GridSpec], Any] = {}
-
-
-def models_label(folder) -> str:
-    """How result.json names a models folder: a shipped one as deploy/<name>, any other as given."""
-    from deploy.actors import SHIPPED_MODELS
-
-    path = os.path.abspath(os.fspath(folder))
-    for shipped in SHIPPED_MODELS:
-        if path == os.fspath(shipped):
-            return "deploy/" + shipped.name
-    return os.fspath(folder)
-
-
-def load_actors_cached(models: Optional[str], spec: GridSpec):
-    """deploy.actors.load_actors(models, spec), loaded once per process; models None: the shipped
-    models trained for `spec` (deploy.actors.shipped_models_for). `.folder` is the folder used."""
-    from deploy.actors import load_actors, shipped_models_for
-
-    folder = os.path.abspath(os.fspath(models if models is not None else shipped_models_for(spec)))
-    key = (folder, spec)
-    if key not in _ACTORS_CACHE:
-        _ACTORS_CACHE[key] = load_actors(folder, spec)
-        log.info("planner smartbsp: models %s (grid fov %g deg / range %g m%s)", models_label(folder),
-                 spec.fov_deg, spec.range_m, "" if models is not None else ", the shipped models for this sensor")
-    return _ACTORS_CACHE[key]
-
-
-def make_tracker(vehicle: str, tracker: str, speed_mps: Optional[float] = None, lookahead_m: Optional[float] = None):
-    """The deploy tracker for a vehicle: the paper's heading PID ("pid") or pure pursuit (JetRacer
-    only), with the tracker's own defaults unless speed or look-ahead are given."""
-    if tracker not in TRACKERS:
-        raise InputError("--tracker: expected {}, got {!r}".format(" | ".join(TRACKERS), tracker))
-    over = {k: v for k, v in (("speed_mps", speed_mps), ("lookahead_m", lookahead_m)) if v is not None}
-    if vehicle == "diffdrive":
-        if tracker != "pid":
-            raise InputError("--tracker pure_pursuit is for the Ackermann car; the diffdrive robot uses pid")
-        return DiffDrivePIDTracker(DiffDriveTrackerConfig(**over))
-    params = VEHICLE_PARAMS[vehicle]
-    if tracker == "pure_pursuit":
-        return PurePursuitTracker(PurePursuitConfig(wheelbase_m=params.wheelbase_m, max_steer_rad=params.max_steer_rad,
-                                                    **over))
-    return PIDHeadingTracker(PIDTrackerConfig(max_steer_rad=params.max_steer_rad, **over))
-
-
 # ---------------------------------------------------------------------------------------------
 # The loop
 
 
 def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Optional[str] = None,
-                    vehicle: Optional[str] = None, tracker: str = "pid", seed: int = 0, gui: bool = False,
+                    vehicle: Optional[str] = None, tracker: Optional[str] = None, seed: int = 0, gui: bool = False,
                     config: ClosedLoopConfig = ClosedLoopConfig(), world_file: Optional[str] = None,
                     actors=None) -> RunResult:
     """Drive `world` with the deploy runtime and return the RunResult.
 
     planner_kind "smartbsp" runs the ONNX actors of `models` (default: the shipped models trained for
     the world's sensor, `deploy.actors.shipped_models_for`; or pass loaded `actors`), "exact" the
-    625-path exact planner. `vehicle` None: the world's, else the JetRacer.
+    625-path exact planner. `vehicle` None: the world's, else the JetRacer. `tracker` None: the
+    vehicle's default (`deploy.stack.build_tracker`: pure pursuit for the car, as on the car).
     `seed` seeds the LiDAR's noise generator (np.random.default_rng(seed)).
     """
     if planner_kind not in PLANNERS:
         raise InputError("--planner: expected {}, got {!r}".format(" | ".join(PLANNERS), planner_kind))
     vehicle = vehicle if vehicle is not None else (world.vehicle or "jetracer")
-    if vehicle not in VEHICLE_PARAMS:
-        raise InputError("--vehicle: expected {}, got {!r}".format(" | ".join(VEHICLE_PARAMS), vehicle))
-    spec = planner_spec(world)
-    if planner_kind == "smartbsp" and actors is None:
-        actors = load_actors_cached(models, spec)
-    params = VEHICLE_PARAMS[vehicle]
-    planner = Planner(actors if planner_kind == "smartbsp" else None,
-                      PlannerConfig(spec=spec, inflation=config.inflation_m,
-                                    stop_zone_half_width_m=params.width_m / 2.0 + 0.03))
-    trk = make_tracker(vehicle, tracker, config.speed_mps, config.lookahead_m)
+    if vehicle not in VEHICLES:
+        raise InputError("--vehicle: expected {}, got {!r}".format(" | ".join(VEHICLES), vehicle))
+    params = VEHICLES[vehicle]
+    try:
+        planner = build_planner(planner_kind, planner_spec(world), params, models, actors,
+                                inflation_m=config.inflation_m)
+        trk = build_tracker(tracker, params, config.speed_mps, config.lookahead_m)
+    except InputError:
+        raise
+    except ValueError as exc:  # the builder names the setting ("tracker: ..."): the option is --tracker
+        raise InputError(f"--{exc}") from None
     rng = np.random.default_rng(seed)
     twin_cfg = TwinConfig(vehicle=vehicle, lidar=config.lidar, timing=config.timing, gui=gui)
     with Twin(world, twin_cfg, rng=rng) as twin:
         lidar = twin.lidar.params
-        recovery = RecoveryConfig(rear_x_m=params.body_center_x_m - params.length_m / 2.0,
-                                  half_width_m=params.width_m / 2.0 + 0.03)
-        nav = Navigator(planner, trk, world.goal, NavigatorConfig(
-            replan_fraction=config.replan_fraction, goal_tolerance_m=world.goal_tolerance,
-            planning_origin_m=(lidar.mount_x_m, lidar.mount_y_m),
-            steering="yaw_rate" if vehicle == "diffdrive" else "ackermann", recovery=recovery))
+        nav = Navigator(planner, trk, world.goal, navigator_config(
+            params, (lidar.mount_x_m, lidar.mount_y_m), world.goal_tolerance, config.replan_fraction))
         if gui:
             _gui_camera(twin, world)
         result = _loop(twin, nav, world, config, gui)
     outcome, traj, points, paths, wall, min_clear, final_dist, parts, stops = result
     return RunResult(
         world=world.name, world_file=world_file, planner=planner_kind,
-        models=result_models(models, actors if planner_kind == "smartbsp" else None),
-        vehicle=vehicle, tracker=tracker, seed=seed, outcome=outcome, collided=outcome == "collision",
+        models=result_models(models, planner.actors),
+        vehicle=vehicle, tracker=tracker_name(trk), seed=seed, outcome=outcome, collided=outcome == "collision",
         sim_time_s=float(traj[-1, 0]), wall_time_s=wall, path_length_m=path_length(traj[:, 1:3]),
         min_clearance_m=min_clear, mean_abs_curvature=mean_abs_curvature(traj[:, 1:3]),
         replans=nav.replans, fallbacks=planner.stats.fallbacks,

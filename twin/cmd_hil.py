@@ -34,7 +34,7 @@ log = logging.getLogger("smartbsp.hil")
 
 
 def add_arguments(parser) -> None:
-    from twin.closed_loop import PLANNERS, TRACKERS
+    from deploy.stack import PLANNERS, TRACKERS
     from twin.hil import BRIDGES, HilConfig
 
     d = HilConfig()

@@ -21,9 +21,10 @@ import time
 from dataclasses import dataclass, replace
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
+from deploy.stack import PLANNERS, TRACKERS
 from smartbsp.errors import InputError
 from smartbsp.files import write_json_atomic, write_text_atomic
-from twin.closed_loop import PLANNERS, TRACKERS, ClosedLoopConfig, RunResult, run_closed_loop
+from twin.closed_loop import ClosedLoopConfig, RunResult, run_closed_loop
 from twin.world import World
 
 log = logging.getLogger("smartbsp.twin")
@@ -62,7 +63,9 @@ def _common(p, multi_planner: bool = False) -> None:
     else:
         p.add_argument("--planner", choices=PLANNERS, default="smartbsp", help="default smartbsp")
     p.add_argument("--vehicle", choices=("jetracer", "diffdrive"), help="default: the world's, else jetracer")
-    p.add_argument("--tracker", choices=TRACKERS, default="pid", help="path tracker (default pid)")
+    p.add_argument("--tracker", choices=TRACKERS, default=None,
+                   help="path tracker (default: the vehicle's, as on the car: pure_pursuit for the JetRacer, "
+                        "pid for the differential-drive robot)")
     p.add_argument("--max-time", type=float, help="cap on simulated seconds (below the world's time limit)")
     p.add_argument("--stuck-time", type=float, default=ClosedLoopConfig().stuck_time_s,
                    help="seconds without 0.05 m of progress that end a run as stuck (default 10)")
@@ -176,7 +179,7 @@ class SweepTask:
     planner: str
     models: Optional[str]
     vehicle: Optional[str]
-    tracker: str
+    tracker: Optional[str]
     config: ClosedLoopConfig
     out_dir: str
 
@@ -216,10 +219,11 @@ def _sweep(args) -> int:
     cfg = _config(args)
     models = args.models
     if "smartbsp" in planners:  # fail now, in one line, rather than in every worker
-        from twin.closed_loop import load_actors_cached, models_label, planner_spec
+        from deploy.stack import load_actors_once, models_label
+        from twin.closed_loop import planner_spec
         from twin.generators import generate
 
-        actors = load_actors_cached(args.models, planner_spec(generate(args.generator, args.seed)))
+        actors = load_actors_once(args.models, planner_spec(generate(args.generator, args.seed)))
         models = args.models if args.models is not None else models_label(actors.folder)
     names = [f"{args.generator}_seed{args.seed + i}" for i in range(args.worlds)]
     results: Dict[str, Dict[str, Dict[str, Any]]] = {}

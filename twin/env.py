@@ -62,9 +62,9 @@ class TwinEnv:
             import gymnasium.spaces as spaces  # optional
         except ImportError:
             return
-        from twin.vehicle import VEHICLE_PARAMS
+        from smartbsp.vehicle import VEHICLES
 
-        params = VEHICLE_PARAMS[self._vehicle or "jetracer"]
+        params = VEHICLES[self._vehicle or "jetracer"]
         beams = (self._lidar or LidarParams()).beams
         max_range = (self._lidar or LidarParams()).max_range_m
         second = getattr(params, "max_steer_rad", None) or params.max_yaw_rate_radps

@@ -40,11 +40,12 @@ import numpy as np
 from deploy.emulators.can_board import CanBoardCommand, CanBoardState
 from deploy.emulators.jetracer_board import BoardCommand
 from deploy.emulators.rplidar import LidarState
+from deploy.stack import DEFAULT_TRACKER, PLANNERS, TRACKERS, build_planner, build_tracker, navigator_config
 from smartbsp.errors import InputError
 from smartbsp.frames import to_child, to_parent, wrap_angle
 from smartbsp.lidar import beam_angles, filter_to_fov
 from smartbsp.vehicle import JETRACER, steer_from_yaw_rate
-from twin.closed_loop import PLANNERS, POINT_CELL_M, TRACKERS, RunResult, planner_spec, result_models
+from twin.closed_loop import POINT_CELL_M, RunResult, planner_spec, result_models
 from twin.metrics import footprint_clearances, latency_percentiles_ms, mean_abs_curvature, path_length
 from twin.sim import Twin, TwinConfig
 from twin.timing import Timing
@@ -65,7 +66,7 @@ class HilConfig:
     """Everything about a HIL run besides the world and the planner."""
 
     bridge: str = "serial"  # "serial": the JetRacer board over a pty; "can": the CAN controller over slcan/TCP
-    tracker: str = "pure_pursuit"  # `smartbsp drive`'s default
+    tracker: str = DEFAULT_TRACKER  # `smartbsp drive`'s
     speed_mps: float = 0.3
     max_time_s: Optional[float] = None  # wall-clock cap below the world's time_limit (ends as "timeout")
     stuck_time_s: float = 10.0
@@ -91,7 +92,7 @@ class HilConfig:
 
 @dataclass(frozen=True)
 class HilResult:
-    """A HIL run: the closed loop's RunResult (result.json's DESIGN keys, the picture) plus HIL extras."""
+    """A HIL run: the closed loop's RunResult (result.json's contract keys, the picture) plus HIL extras."""
 
     run: RunResult
     extras: Dict[str, Any]
@@ -496,20 +497,10 @@ def _goal_in_start_frame(world: World) -> Tuple[float, float]:
     return float(g[0]), float(g[1])
 
 
-def _build_planner(world: World, planner_kind: str, models: Optional[str]):
-    from deploy.cmd_drive import build_planner
-
-    if planner_kind not in PLANNERS:
-        raise InputError("--planner: expected {}, got {!r}".format(" | ".join(PLANNERS), planner_kind))
-    return build_planner(planner_kind, models, planner_spec(world))  # `smartbsp drive`'s own
-
-
 def hil_run(world: World, models: Optional[str] = None, planner: str = "smartbsp",
             config: HilConfig = HilConfig(), seed: int = 0, world_file: Optional[str] = None) -> HilResult:
     """Drive `world` with deploy.drive over the emulated JetRacer hardware played by the twin."""
-    from deploy.cmd_drive import build_tracker
     from deploy.drive import DriveConfig
-    from deploy.navigator import NavigatorConfig
 
     if (world.vehicle or "jetracer") != "jetracer":
         raise InputError(f"{world.name}: HIL emulates the JetRacer's boards; the world asks for {world.vehicle!r}")
@@ -517,8 +508,10 @@ def hil_run(world: World, models: Optional[str] = None, planner: str = "smartbsp
     if config.bridge == "serial" and math.hypot(*goal_rel) > ODOMETRY_RANGE_M - 2.0:
         raise InputError(f"{world.name}: goal {math.hypot(*goal_rel):.1f} m from the start; the serial board's "
                          f"odometry (int16 mm) reaches {ODOMETRY_RANGE_M:.0f} m")
-    inner = _build_planner(world, planner, models)
-    tracker = build_tracker(config.tracker, config.speed_mps, JETRACER)
+    if planner not in PLANNERS:
+        raise InputError("--planner: expected {}, got {!r}".format(" | ".join(PLANNERS), planner))
+    inner = build_planner(planner, planner_spec(world), JETRACER, models)  # `smartbsp drive`'s own stack
+    tracker = build_tracker(config.tracker, JETRACER, config.speed_mps)
     mount = (JETRACER.lidar_mount_x_m, JETRACER.lidar_mount_y_m)
     twin = Twin(world, TwinConfig(vehicle="jetracer", timing=config.timing), rng=np.random.default_rng(seed))
     try:
@@ -541,7 +534,7 @@ def hil_run(world: World, models: Optional[str] = None, planner: str = "smartbsp
             emulators.bridge_spec, emulators.lidar_spec, rec, tracker, goal_rel,
             DriveConfig(time_limit_s=hw.limit_s + 30.0, ready_timeout_s=config.startup_timeout_s,
                         lidar_offset_m=mount),
-            NavigatorConfig(goal_tolerance_m=world.goal_tolerance, planning_origin_m=mount),
+            navigator_config(JETRACER, mount, world.goal_tolerance),
             hw.begin_run, config.startup_timeout_s)
         vehicle.start()
         _supervise(hw, vehicle, config, wall_launch)

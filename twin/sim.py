@@ -22,11 +22,11 @@ from typing import List, Optional, Sequence, Tuple, Union
 import numpy as np
 
 from smartbsp.lidar import LidarParams, filter_to_fov, lidar_for_vehicle, ranges_to_body_points
-from smartbsp.vehicle import DiffDriveParams, VehicleParams
+from smartbsp.vehicle import VEHICLES, DiffDriveParams, VehicleParams
 from twin.bullet_world import OBSTACLE_HEIGHT_M, build_ground, build_obstacles
 from twin.lidar import BulletLidar
 from twin.timing import Timing
-from twin.vehicle import VEHICLE_PARAMS, Vehicle, make_vehicle
+from twin.vehicle import Vehicle, make_vehicle
 from twin.world import World, WorldGeometry
 
 log = logging.getLogger(__name__)
@@ -39,7 +39,7 @@ log = logging.getLogger(__name__)
 GROUP_GROUND, GROUP_OBSTACLE, GROUP_CHASSIS, GROUP_WHEEL = 1, 2, 4, 8
 RAY_GROUP = 1
 
-PAPER_FOV_DEG = 100.0  # DESIGN.md grid defaults, used when a world has no sensor override
+PAPER_FOV_DEG = 100.0  # the paper's grid (docs/planner.md), used when a world has no sensor override
 PAPER_RANGE_M = 3.0
 
 
@@ -261,4 +261,4 @@ class Twin:
 
 
 def vehicle_names() -> Tuple[str, ...]:
-    return tuple(VEHICLE_PARAMS)
+    return tuple(VEHICLES)

@@ -1,7 +1,7 @@
 """The twin's vehicles in PyBullet: the JetRacer (rear-wheel drive, true Ackermann steering) and the
 paper's differential-drive robot. The physics client is injected; nothing here is module-global.
 
-Poses are the body frame of DESIGN.md projected on the ground: (x, y, yaw) of the rear-axle centre
+Poses are the body frame (smartbsp/frames.py) projected on the ground: (x, y, yaw) of the rear-axle centre
 (JetRacer) or the mid-axle point (diffdrive), so the bicycle model's L / tan(delta) is the radius
 that `pose()` traces. Commands are clamped to the params' limits and rate-limited every physics
 step by `apply(dt)`, which the owner calls before each `stepSimulation`.
@@ -15,6 +15,7 @@ import numpy as np
 from smartbsp.vehicle import (
     JETRACER,
     PAPER_DIFFDRIVE,
+    VEHICLES,
     DiffDriveParams,
     VehicleParams,
     ackermann_wheel_angles,
@@ -221,16 +222,15 @@ class DiffDriveRobot(BulletVehicle):
 
 
 Vehicle = Union[AckermannCar, DiffDriveRobot]
-VEHICLE_PARAMS = {"jetracer": JETRACER, "diffdrive": PAPER_DIFFDRIVE}
 
 
 def make_vehicle(client, vehicle: Union[str, VehicleParams, DiffDriveParams] = "jetracer",
                  pose: Sequence[float] = (0.0, 0.0, 0.0)) -> Vehicle:
     """A vehicle by name ("jetracer" | "diffdrive") or by params; ValueError for an unknown name."""
     if isinstance(vehicle, str):
-        if vehicle not in VEHICLE_PARAMS:
-            raise ValueError("unknown vehicle {!r} (expected {})".format(vehicle, " | ".join(VEHICLE_PARAMS)))
-        vehicle = VEHICLE_PARAMS[vehicle]
+        if vehicle not in VEHICLES:
+            raise ValueError("unknown vehicle {!r} (expected {})".format(vehicle, " | ".join(VEHICLES)))
+        vehicle = VEHICLES[vehicle]
     if isinstance(vehicle, VehicleParams):
         return AckermannCar(client, vehicle, pose)
     if isinstance(vehicle, DiffDriveParams):

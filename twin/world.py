@@ -1,6 +1,6 @@
 """World data model: frozen dataclasses, parsing and validation, planar geometry. No pybullet.
 
-The file format is DESIGN.md's (JSON, or YAML with the same keys; documented in docs/worlds.md):
+The file format (JSON, or YAML with the same keys; documented in docs/worlds.md):
 
     {"name": "wall", "start": [x, y, yaw], "goal": [x, y], "goal_tolerance": 0.5, "time_limit": 120.0,
      "obstacles": [{"type": "circle", "center": [x, y], "radius": r},

@@ -9,13 +9,13 @@ import pytest
 from bridge_testing import wait_until
 
 from deploy.bridge import BridgeParams, SerialBridge
-from deploy.cmd_drive import build_tracker
 from deploy.drive import DriveConfig, drive
 from deploy.emulators import EmulatedJetRacerBoard, EmulatedRPLidar, LidarState, PtyLink
 from deploy.emulators.jetracer_board import KinematicBoardModel
 from deploy.lidar import RPLidar, RPLidarParams
 from deploy.navigator import NavigatorConfig
 from deploy.planner import Planner
+from deploy.stack import build_tracker
 from smartbsp.vehicle import JETRACER
 
 OBSTACLE = (1.1, 0.05, 0.12)  # a post just left of the straight line to the goal: x, y, radius
@@ -80,7 +80,7 @@ def rig(tmp_path):
 def test_drives_around_the_obstacle_to_the_goal_and_stops(rig):
     world, board, bridge, scans = rig
     planner = Planner(None)
-    result = drive(bridge, scans, planner, build_tracker("pure_pursuit", 0.3, JETRACER), GOAL,
+    result = drive(bridge, scans, planner, build_tracker("pure_pursuit", JETRACER, 0.3), GOAL,
                    DriveConfig(time_limit_s=15.0, lidar_offset_m=OFFSET),
                    NavigatorConfig(goal_tolerance_m=0.15, planning_origin_m=OFFSET))
     assert result.outcome == "reached"
@@ -102,7 +102,7 @@ def test_silent_lidar_stops_the_car(rig):
     world, board, bridge, scans = rig
     timer = threading.Timer(1.0, lambda: setattr(world, "frozen", True))
     timer.start()
-    result = drive(bridge, scans, Planner(None), build_tracker("pid", 0.3, JETRACER), (5.0, 0.0),
+    result = drive(bridge, scans, Planner(None), build_tracker("pid", JETRACER, 0.3), (5.0, 0.0),
                    DriveConfig(time_limit_s=3.0, lidar_offset_m=OFFSET),
                    NavigatorConfig(planning_origin_m=OFFSET))
     timer.join()
@@ -125,7 +125,7 @@ def test_an_exception_in_the_loop_stops_the_car_first(rig):
             return super().plan(points, goal)
 
     with pytest.raises(RuntimeError, match="planner crashed"):
-        drive(bridge, scans, Failing(None), build_tracker("pid", 0.3, JETRACER), (5.0, 0.0),
+        drive(bridge, scans, Failing(None), build_tracker("pid", JETRACER, 0.3), (5.0, 0.0),
               DriveConfig(time_limit_s=10.0, lidar_offset_m=OFFSET), NavigatorConfig(planning_origin_m=OFFSET))
     assert world.travelled > 0.0  # it was driving
     assert_stopped(board)

@@ -14,10 +14,11 @@ from deploy.tracker import (
     lookahead_point,
 )
 from smartbsp.frames import to_parent, wrap_angle
+from smartbsp.vehicle import JETRACER
 
-L = 0.145
+L = JETRACER.wheelbase_m
 DT = 0.02  # 50 Hz control
-MAX_STEER = 0.6
+MAX_STEER = JETRACER.max_steer_rad
 
 
 def bicycle_step(pose, speed, steer, dt=DT):
@@ -48,7 +49,7 @@ def drive(tracker, path, pose, seconds, step=bicycle_step):
 
 TRACKERS = {
     "pid": lambda: PIDHeadingTracker(PIDTrackerConfig()),
-    "pure_pursuit": lambda: PurePursuitTracker(PurePursuitConfig(wheelbase_m=L)),
+    "pure_pursuit": lambda: PurePursuitTracker(PurePursuitConfig()),
 }
 
 

@@ -32,18 +32,19 @@ def test_every_world_defaults_to_the_models_of_its_sensor():
     """Without --models, the twin (twin run, sweep) and the car (drive, hil) load the shipped folder
     whose manifest grid is the world's sensor; a sensor no folder was trained for is refused by name."""
     from deploy.actors import DEFAULT_MODELS, ModelsError
-    from deploy.cmd_drive import build_planner
-    from twin.closed_loop import load_actors_cached, planner_spec
+    from deploy.stack import build_planner, load_actors_once
+    from smartbsp.vehicle import JETRACER
+    from twin.closed_loop import planner_spec
 
     for name, folder in MODELS_FOR.items():
         spec = planner_spec(load_world(shipped_world_path(name, 0)))
-        assert load_actors_cached(None, spec).folder == DEFAULT_MODELS.parent / folder, name
-        assert build_planner("smartbsp", None, spec).actors.folder == DEFAULT_MODELS.parent / folder, name
+        assert load_actors_once(None, spec).folder == DEFAULT_MODELS.parent / folder, name
+        assert build_planner("smartbsp", spec, JETRACER).actors.folder == DEFAULT_MODELS.parent / folder, name
     odd = planner_spec(world_from_dict({"start": [0, 0, 0], "goal": [3, 0], "sensor": {"fov_deg": 90}}))
     with pytest.raises(ModelsError, match="fov 90 deg / range 3 m"):
-        load_actors_cached(None, odd)
+        load_actors_once(None, odd)
     with pytest.raises(ModelsError, match="configured sensor"):  # an explicit folder is checked, as before
-        load_actors_cached(str(DEFAULT_MODELS), planner_spec(load_world(shipped_world_path("car_test1", 0))))
+        load_actors_once(str(DEFAULT_MODELS), planner_spec(load_world(shipped_world_path("car_test1", 0))))
 
 
 # -- one of each generator (docs/twin.md: the other shipped seeds run in the sweep, not in CI) ---------
