@@ -35,6 +35,7 @@ from smartbsp.grid import RINGS, SECTORS, GridSpec
 from smartbsp.paths import probs_to_choices
 
 from . import onnx_wire
+from .models_contract import FORMAT, INPUT_NAME, IR_VERSION, MANIFEST, OPSET, OUTPUT_NAME
 
 log = logging.getLogger("smartbsp.deploy.actors")
 
@@ -45,12 +46,6 @@ SHIPPED_MODELS = (
     DEFAULT_MODELS.parent / "models_fov120_r80cm",  # the paper's real-car test 1: 120 deg / 0.8 m
     DEFAULT_MODELS.parent / "models_fov180_r80cm",  # the paper's real-car test 2: 180 deg / 0.8 m
 )
-MANIFEST = "manifest.json"
-FORMAT = "smartbsp.models/1"
-OPSET = 13
-IR_VERSION = 7
-INPUT_NAME = "grid"
-OUTPUT_NAME = "probs"
 INPUT_SHAPE = (1, SECTORS, RINGS)  # after the batch dimension
 ACTOR_SHAPE = (SECTORS, RINGS)
 MERGED_SHAPE = (SECTORS, SECTORS, RINGS)  # actor, row, column

@@ -22,6 +22,7 @@ import numpy as np
 import onnx
 import torch
 
+from deploy.models_contract import FORMAT, INPUT_NAME, IR_VERSION, MANIFEST, MERGED, OPSET, OUTPUT_NAME
 from smartbsp.files import write_bytes_atomic
 from smartbsp.grid import RINGS, SECTORS
 
@@ -30,9 +31,6 @@ from .checkpoints import META, grid_spec, load_actors, sha256_of
 
 log = logging.getLogger("smartbsp.export")
 
-FORMAT = "smartbsp.models/1"
-MANIFEST = "manifest.json"
-MERGED = "merged.onnx"
 QUICK_TOL = 1e-4  # a wrong graph, not float32 rounding (verify judges 1e-5)
 QUICK_SAMPLES = 1000
 
@@ -58,15 +56,15 @@ def check_file(path: Path, out_item_shape) -> onnx.ModelProto:
     except onnx.checker.ValidationError as exc:
         raise ExportError(f"{path}: onnx.checker: {exc}") from None
     problems = []
-    if model.ir_version != onnx_graph.IR_VERSION:
-        problems.append(f"IR version {model.ir_version}, not {onnx_graph.IR_VERSION}")
+    if model.ir_version != IR_VERSION:
+        problems.append(f"IR version {model.ir_version}, not {IR_VERSION}")
     opsets = {(o.domain or "ai.onnx"): o.version for o in model.opset_import}
-    if opsets != {"ai.onnx": onnx_graph.OPSET}:
-        problems.append(f"opsets {opsets}, not ai.onnx {onnx_graph.OPSET} only")
+    if opsets != {"ai.onnx": OPSET}:
+        problems.append(f"opsets {opsets}, not ai.onnx {OPSET} only")
     if any(t.data_location == onnx.TensorProto.EXTERNAL or len(t.external_data) for t in model.graph.initializer):
         problems.append("external data")
-    ios = (("input", model.graph.input, onnx_graph.INPUT_NAME, [1, SECTORS, RINGS]),
-           ("output", model.graph.output, onnx_graph.OUTPUT_NAME, list(out_item_shape)))
+    ios = (("input", model.graph.input, INPUT_NAME, [1, SECTORS, RINGS]),
+           ("output", model.graph.output, OUTPUT_NAME, list(out_item_shape)))
     for kind, args, name, item in ios:
         if len(args) != 1 or args[0].name != name:
             problems.append(f"{kind}s {[a.name for a in args]}, not [{name!r}]")
@@ -104,7 +102,7 @@ def _quick_parity(actors, folder: Path):
 
     def run(name):
         session = ort.InferenceSession(str(folder / name), sess_options=opts, providers=["CPUExecutionProvider"])
-        return session.run(None, {onnx_graph.INPUT_NAME: x})[0]
+        return session.run(None, {INPUT_NAME: x})[0]
 
     files = np.stack([run(actor_file(k)) for k in range(len(actors))], axis=1)
     diff = max(float(np.abs(files - ref).max()), float(np.abs(run(MERGED) - ref).max()))
@@ -134,7 +132,7 @@ def export(checkpoints, out) -> Path:
     check_file(out / MERGED, [len(actors), SECTORS, RINGS])
     diff, n_checked = _quick_parity(actors, out)
     log.info("%s: %d actor files and %s written and checked (opset %d, IR %d); torch vs onnxruntime %.1e",
-             out, len(actors), MERGED, onnx_graph.OPSET, onnx_graph.IR_VERSION, diff)
+             out, len(actors), MERGED, OPSET, IR_VERSION, diff)
     skip = {"format", "actors", "variant", "channels", "layers", "grid", "cost", "metrics"}
     manifest = {
         "format": FORMAT,
@@ -142,7 +140,7 @@ def export(checkpoints, out) -> Path:
         "actors": entries,
         "merged": {"path": MERGED, "sha256": merged_digest, "output": "probs [N, actor, row, column]",
                    "built_from": [e["path"] for e in entries]},
-        "onnx": {"opset": onnx_graph.OPSET, "ir_version": onnx_graph.IR_VERSION,
+        "onnx": {"opset": OPSET, "ir_version": IR_VERSION,
                  "input": "grid float32 [N,1,5,5]", "output": "probs float32 [N,5,5]",
                  "builder": onnx_graph.PRODUCER, "onnx": onnx.__version__, "torch": torch.__version__},
         "variant": meta.get("variant"),

@@ -27,13 +27,9 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
+from deploy.models_contract import BATCH_DIM, INPUT_NAME, IR_VERSION, OPSET, OUTPUT_NAME
 from smartbsp.grid import RINGS, SECTORS
 
-OPSET = 13
-IR_VERSION = 7
-INPUT_NAME = "grid"
-OUTPUT_NAME = "probs"
-BATCH_DIM = "N"
 PRODUCER = "smartbsp.training.onnx_graph"
 PAD_VALUE = 1.0  # the actor pads its input and its hidden layer with 1.0 (training/networks.py)
 
