@@ -1,16 +1,16 @@
-"""2-D LiDAR geometry in plain numpy: beam angles, ray endpoints, noise, scan -> body-frame points.
+"""2-D LiDAR geometry in plain numpy: the sensor's parameters, beam angles, scan -> body-frame points.
 
 Frames (smartbsp/frames.py, REP 103): x forward, y left, angles counter-clockwise. A scan is an array of
 ranges, one per beam; beam ``i`` points at ``beam_angles(params)[i]`` in the *sensor* frame, which
 sits at ``(mount_x, mount_y)`` in the body frame, rotated by ``mount_yaw``. A range is NaN when the
 beam gave no valid return (nothing within range, closer than the minimum range, or a dropout).
 
-Nothing here imports a simulator: the twin ray-casts with these endpoints, the on-car driver turns
-its ranges into points with the same functions, and tests compare both against analytic distances.
+Plain numpy, nothing imports a simulator: the twin (twin/lidar.py casts the rays and adds the
+noise) and the tests use it. The car's drivers (deploy/lidar/) decode their own sensor's samples.
 """
 import math
 from dataclasses import dataclass
-from typing import Optional, Sequence, Tuple
+from typing import Sequence, Tuple
 
 import numpy as np
 
@@ -80,48 +80,6 @@ def beam_angles(params: LidarParams) -> np.ndarray:
 def mount_pose_world(pose: Sequence[float], params: LidarParams) -> Tuple[float, float, float]:
     """(x, y, yaw) of the sensor in the world for a body pose (x, y, yaw) in the world."""
     return compose(pose, (params.mount_x_m, params.mount_y_m, params.mount_yaw_rad))
-
-
-def ray_endpoints(pose: Sequence[float], params: LidarParams, z: Optional[float] = None):
-    """Ray start and end points, each [beams, 3], in the world for a body pose (x, y, yaw).
-
-    Rays start at the sensor and end at max range; `z` defaults to the mount height (the car is
-    assumed level). A hit at fraction f of the ray is at range f * max_range_m.
-    """
-    sx, sy, syaw = mount_pose_world(pose, params)
-    height = params.mount_z_m if z is None else float(z)
-    world_angles = syaw + beam_angles(params)
-    starts = np.empty((params.beams, 3))
-    starts[:, 0] = sx
-    starts[:, 1] = sy
-    starts[:, 2] = height
-    ends = starts.copy()
-    ends[:, 0] += params.max_range_m * np.cos(world_angles)
-    ends[:, 1] += params.max_range_m * np.sin(world_angles)
-    return starts, ends
-
-
-def validate_ranges(ranges: np.ndarray, params: LidarParams) -> np.ndarray:
-    """Copy of `ranges` with everything outside [min_range, max_range] (or not finite) set to NaN."""
-    out = np.array(ranges, dtype=np.float64, copy=True)
-    with np.errstate(invalid="ignore"):
-        bad = ~np.isfinite(out) | (out < params.min_range_m) | (out > params.max_range_m)
-    out[bad] = np.nan
-    return out
-
-
-def corrupt_ranges(ranges: np.ndarray, params: LidarParams, rng: np.random.Generator) -> np.ndarray:
-    """Add Gaussian range noise and dropouts drawn from `rng`, then re-apply the range limits.
-
-    The same number of draws is taken whatever the ranges are, so a seed gives the same noise
-    sequence in every world.
-    """
-    out = np.array(ranges, dtype=np.float64, copy=True)
-    if params.range_noise_std_m > 0.0:
-        out = out + rng.normal(0.0, params.range_noise_std_m, size=out.shape)
-    if params.dropout_prob > 0.0:
-        out[rng.random(out.shape) < params.dropout_prob] = np.nan
-    return validate_ranges(out, params)
 
 
 def ranges_to_sensor_points(ranges: np.ndarray, params: LidarParams) -> np.ndarray:

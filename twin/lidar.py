@@ -4,9 +4,53 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from smartbsp.lidar import LidarParams, corrupt_ranges, ranges_to_body_points, ray_endpoints, validate_ranges
+from smartbsp.lidar import LidarParams, beam_angles, mount_pose_world, ranges_to_body_points
 
 log = logging.getLogger(__name__)
+
+
+def ray_endpoints(pose: Sequence[float], params: LidarParams, z: Optional[float] = None):
+    """Ray start and end points, each [beams, 3], in the world for a body pose (x, y, yaw).
+
+    Rays start at the sensor and end at max range; `z` defaults to the mount height (the car is
+    assumed level). A hit at fraction f of the ray is at range f * max_range_m.
+    """
+    sx, sy, syaw = mount_pose_world(pose, params)
+    height = params.mount_z_m if z is None else float(z)
+    world_angles = syaw + beam_angles(params)
+    starts = np.empty((params.beams, 3))
+    starts[:, 0] = sx
+    starts[:, 1] = sy
+    starts[:, 2] = height
+    ends = starts.copy()
+    ends[:, 0] += params.max_range_m * np.cos(world_angles)
+    ends[:, 1] += params.max_range_m * np.sin(world_angles)
+    return starts, ends
+
+
+
+def validate_ranges(ranges: np.ndarray, params: LidarParams) -> np.ndarray:
+    """Copy of `ranges` with everything outside [min_range, max_range] (or not finite) set to NaN."""
+    out = np.array(ranges, dtype=np.float64, copy=True)
+    with np.errstate(invalid="ignore"):
+        bad = ~np.isfinite(out) | (out < params.min_range_m) | (out > params.max_range_m)
+    out[bad] = np.nan
+    return out
+
+
+
+def corrupt_ranges(ranges: np.ndarray, params: LidarParams, rng: np.random.Generator) -> np.ndarray:
+    """Add Gaussian range noise and dropouts drawn from `rng`, then re-apply the range limits.
+
+    The same number of draws is taken whatever the ranges are, so a seed gives the same noise
+    sequence in every world.
+    """
+    out = np.array(ranges, dtype=np.float64, copy=True)
+    if params.range_noise_std_m > 0.0:
+        out = out + rng.normal(0.0, params.range_noise_std_m, size=out.shape)
+    if params.dropout_prob > 0.0:
+        out[rng.random(out.shape) < params.dropout_prob] = np.nan
+    return validate_ranges(out, params)
 
 
 class BulletLidar:

@@ -8,12 +8,11 @@ from smartbsp.frames import to_child, to_parent
 from smartbsp.lidar import (
     LidarParams,
     beam_angles,
-    corrupt_ranges,
     filter_to_fov,
     mount_pose_world,
     ranges_to_body_points,
 )
-from twin.lidar import BulletLidar
+from twin.lidar import BulletLidar, corrupt_ranges
 from twin.sim import Twin, TwinConfig
 from twin.world import Box, Circle, World
 
