@@ -66,13 +66,16 @@ class NavCommand:
 
     speed: float
     steer: float
-    stop_reason: Optional[str] = None  # "goal", "blocked", "safety_stop", "no_scan", or None
+    stop_reason: Optional[str] = None  # one of STOP_REASONS, or None
     replanned: bool = False
     plan: Optional[Plan] = None
     recovering: bool = False  # backing up after a stop with no free path
 
 
-STOP_REASONS = ("goal", "blocked", "safety_stop", "no_scan")
+# goal: reached; blocked: no free path; safety_stop: a point in the stop zone; scan_timeout: no scan
+# for scan_timeout_s (a silent LiDAR); no_scan_yet: nothing planned yet (before the first scan);
+# recovery_done: backed up, waiting for the next scan to plan from
+STOP_REASONS = ("goal", "blocked", "safety_stop", "scan_timeout", "no_scan_yet", "recovery_done")
 
 
 class Navigator:
@@ -142,14 +145,14 @@ class Navigator:
         if scan_points_body is not None:
             self._scan_body = np.asarray(scan_points_body, dtype=np.float64).reshape(-1, 2)
         if self._since_scan > self.config.scan_timeout_s:
-            return NavCommand(0.0, 0.0, "no_scan", False, self.plan)
+            return NavCommand(0.0, 0.0, "scan_timeout", False, self.plan)
         if scan_points_body is not None and self._recovery_left <= 0.0 and self._replan_due():
             self._replan(scan_points_body, pose if scan_pose is None else scan_pose)
             replanned = True
         if self._recovery_left > 0.0:
             return self._recover(pose)
         if self.plan is None:
-            return NavCommand(0.0, 0.0, "no_scan")
+            return NavCommand(0.0, 0.0, "no_scan_yet")
         if not self.plan.ok or self.plan.safety_stop:
             reason = "blocked" if not self.plan.ok else "safety_stop"
             if replanned and self._start_recovery(pose):
@@ -197,5 +200,5 @@ class Navigator:
             self._last_recovery_xy = None
             self.plan = None  # replan at the next scan
             self.tracker.reset()
-            return NavCommand(0.0, 0.0, "no_scan", replanned)
+            return NavCommand(0.0, 0.0, "recovery_done", replanned)
         return NavCommand(-self.config.recovery.speed_mps, self._recovery_turn, None, replanned, self.plan, True)

@@ -83,13 +83,13 @@ def test_blocked_and_safety_stop_and_silent_lidar():
         cmd = nav.update((0, 0, 0), DT, None)
         assert cmd.stop_reason is None
     nav.update((0, 0, 0), DT, None)
-    assert nav.update((0, 0, 0), DT, None).stop_reason == "no_scan"  # 0.52 s
+    assert nav.update((0, 0, 0), DT, None).stop_reason == "scan_timeout"  # 0.52 s
     assert nav.update((0, 0, 0), DT, np.empty((0, 2))).stop_reason is None
 
 
 def test_no_scan_yet_means_no_motion():
     nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(5.0, 0.0))
-    assert nav.update((0, 0, 0), DT, None).stop_reason == "no_scan"
+    assert nav.update((0, 0, 0), DT, None).stop_reason == "no_scan_yet"
     with pytest.raises(ValueError):
         NavigatorConfig(replan_fraction=0)
 
