@@ -127,15 +127,16 @@ def test_cli_rejects_invalid_json_and_missing_files(tmp_path, caplog):
     assert "broken.json: (file): invalid JSON" in caplog.text and "missing.json" in caplog.text
 
 
-def test_world_with_no_way_through_ends_stuck_or_blocked_never_in_collision():
+def test_world_with_no_way_through_ends_stuck_never_in_collision():
     # the goal sealed in a closed box of walls 1.5 m ahead
     walls = [Box((3.0, 1.0), (2.2, 0.1)), Box((3.0, -1.0), (2.2, 0.1)), Box((1.9, 0.0), (0.1, 2.1)),
              Box((4.1, 0.0), (0.1, 2.1))]
     world = world_from_dict({"name": "sealed", "start": [0, 0, 0], "goal": [3.0, 0.0], "goal_tolerance": 0.3,
                              "time_limit": 40.0, "obstacles": [w.to_dict() for w in walls]})
     r = run_closed_loop(world, "exact", config=ClosedLoopConfig(stuck_time_s=5.0))
-    assert r.outcome != "collision" and not r.collided
-    assert r.outcome == "stuck" or r.blocked > 0
+    # no way in: the planner finds no free path (blocked), the car never touches a wall, and the stuck
+    # rule (5 s without progress) ends the run long before the 40 s limit
+    assert r.outcome == "stuck" and not r.collided and r.blocked > 0 and r.sim_time_s < 40.0
     assert r.min_clearance_m > 0.0
 
 
