@@ -84,17 +84,30 @@ def test_costs_match_oracles(paths):
         assert authors.curv_cost[idx] == pytest.approx(menger, rel=1e-9, abs=1e-9)
 
 
+def dense_curvature_integral(spline, samples=4001):
+    """The integral of squared curvature over arc length, by the trapezoid rule on a dense sampling."""
+    u = np.linspace(0, 3, samples)
+    d1, d2 = spline.derivative(1)(u), spline.derivative(2)(u)
+    speed = np.hypot(d1[:, 0], d1[:, 1])
+    integrand = (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) ** 2 / speed ** 5  # kappa^2 ds/du
+    return float(np.sum((integrand[1:] + integrand[:-1]) / 2 * np.diff(u)))
+
+
 def test_exact_planner_agrees_with_plain_loop(paths):
+    w = paths.weights
     grids = make_grids("density:0.25", 6, seed=11)
+    curv = [dense_curvature_integral(naive_cost(grids[0], c, 0, w)[3]) for c in paths.choices]
     for grid in grids:
         for target in (0, 2, 4):
-            best = math.inf
+            oracle = []
             for idx, choice in enumerate(paths.choices):
-                dist, collides, _, _ = naive_cost(grid, choice, target, paths.weights)
-                cost = 10 * dist + paths.curv_cost[idx] + 1000 * collides
-                best = min(best, cost)
+                dist, collides, _, _ = naive_cost(grid, choice, target, w)
+                oracle.append(w.dist * dist + w.curv * curv[idx] + w.obs * collides)
                 assert collides == paths.collisions(grid[None])[0, idx]
-            assert paths.optimal(grid[None], target).cost[0] == pytest.approx(best, abs=1e-9)
+            plan = paths.optimal(grid[None], target)
+            # the tables' curvature is within 0.2% of the integral (test_costs_match_oracles)
+            assert plan.cost[0] == pytest.approx(min(oracle), rel=2e-3, abs=1e-6)
+            assert oracle[int(choice_index(plan.choices)[0])] == pytest.approx(min(oracle), rel=4e-3, abs=1e-6)
 
 
 def test_every_authors_grid_has_a_free_path(paths):
