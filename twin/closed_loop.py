@@ -37,7 +37,7 @@ from deploy.navigator import STOP_REASONS, Navigator
 from deploy.planner import SOURCES, PlannerConfig
 from deploy.stack import PLANNERS, build_planner, build_tracker, models_label, navigator_config, tracker_name
 from smartbsp.errors import InputError
-from smartbsp.frames import to_parent
+from smartbsp.frames import to_child, to_parent
 from smartbsp.grid import GridSpec
 from smartbsp.lidar import LidarParams
 from smartbsp.vehicle import VEHICLES
@@ -163,14 +163,15 @@ def planner_spec(world: World) -> GridSpec:
 def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Optional[str] = None,
                     vehicle: Optional[str] = None, tracker: Optional[str] = None, seed: int = 0, gui: bool = False,
                     config: ClosedLoopConfig = ClosedLoopConfig(), world_file: Optional[str] = None,
-                    actors=None) -> RunResult:
+                    actors=None, log_path: Optional[str] = None) -> RunResult:
     """Drive `world` with the deploy runtime and return the RunResult.
 
     planner_kind "smartbsp" runs the ONNX actors of `models` (default: the shipped models trained for
     the world's sensor, `deploy.actors.shipped_models_for`; or pass loaded `actors`), "exact" the
     625-path exact planner. `vehicle` None: the world's, else the JetRacer. `tracker` None: the
     vehicle's default (`deploy.stack.build_tracker`: pure pursuit for the car, as on the car).
-    `seed` seeds the LiDAR's noise generator (np.random.default_rng(seed)).
+    `seed` seeds the LiDAR's noise generator (np.random.default_rng(seed)). `log_path`: write the
+    run's MCAP log there (deploy.runlog, stamped with the twin's simulated time).
     """
     if planner_kind not in PLANNERS:
         raise InputError("--planner: expected {}, got {!r}".format(" | ".join(PLANNERS), planner_kind))
@@ -190,13 +191,23 @@ def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Option
     twin_cfg = TwinConfig(vehicle=vehicle, lidar=config.lidar, timing=config.timing, gui=gui)
     with Twin(world, twin_cfg, rng=rng) as twin:
         lidar = twin.lidar.params
+        runlog = None
+        if log_path is not None:
+            runlog = open_run_log(log_path, world, "twin run", planner_kind, vehicle, tracker_name(trk), seed,
+                                  world_file, (lidar.mount_x_m, lidar.mount_y_m), lambda: int(round(twin.time_s * 1e9)))
+            planner = runlog.watch(planner)
         nav = Navigator(planner, trk, world.goal, navigator_config(
             params, (lidar.mount_x_m, lidar.mount_y_m), world.goal_tolerance, config.replan_fraction))
         if gui:
             _gui_camera(twin, world)
-        result = _loop(twin, nav, world, config, gui)
+        try:
+            result = _loop(twin, nav, world, config, gui, runlog)
+        except BaseException:
+            if runlog is not None:
+                runlog.close()
+            raise
     outcome, traj, points, paths, wall, min_clear, final_dist, parts, stops = result
-    return RunResult(
+    run = RunResult(
         world=world.name, world_file=world_file, planner=planner_kind,
         models=result_models(models, planner.actors),
         vehicle=vehicle, tracker=tracker_name(trk), seed=seed, outcome=outcome, collided=outcome == "collision",
@@ -209,6 +220,38 @@ def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Option
         trajectory=traj, observed_points=points, planned_paths=paths, world_data=world,
         part_times_s=parts, stop_ticks=stops, last_source=nav.plan.source if nav.plan is not None else None,
         recoveries=nav.recoveries)
+    if runlog is not None:
+        runlog.close(run.to_json())
+    return run
+
+
+def obstacle_outlines(world: World, start: Optional[Tuple[float, float, float]] = None) -> list:
+    """Each obstacle's outline [K, 2] (a circle as a 24-gon), in the world frame, or in the frame of
+    the pose `start` (the odometry frame of a car that started there)."""
+    from twin.world import Circle
+
+    ring = np.linspace(0.0, 2.0 * math.pi, 24, endpoint=False)
+    outlines = []
+    for ob in world.obstacles:
+        if isinstance(ob, Circle):
+            outline = np.asarray(ob.center) + ob.radius * np.stack([np.cos(ring), np.sin(ring)], axis=1)
+        else:
+            outline = ob.outline()
+        outlines.append(outline if start is None else to_child(outline, start))
+    return outlines
+
+
+def open_run_log(path: str, world: World, command: str, planner_kind: str, vehicle: str, tracker: str, seed: int,
+                 world_file: Optional[str], lidar_offset_m, clock_ns=None, odometry_start=None):
+    """The run's MCAP log (deploy.runlog.RunLog), with the world's obstacles drawn in its odometry frame."""
+    from deploy.runlog import RunLog
+
+    runlog = RunLog(path, run={"command": command, "world": world.name, "world_file": world_file,
+                               "planner": planner_kind, "vehicle": vehicle, "tracker": tracker, "seed": seed,
+                               "start": list(world.start), "goal": list(world.goal)},
+                    vehicle=VEHICLES[vehicle], lidar_offset_m=lidar_offset_m, clock_ns=clock_ns)
+    runlog.obstacles(obstacle_outlines(world, odometry_start))
+    return runlog
 
 
 def result_models(models, actors) -> Optional[str]:
@@ -226,7 +269,7 @@ def _gui_camera(twin: Twin, world: World) -> None:
                                            cameraTargetPosition=[(xmin + xmax) / 2, (ymin + ymax) / 2, 0.0])
 
 
-def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gui: bool):
+def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gui: bool, runlog=None):
     dt = twin.timing.control_dt
     limit = world.time_limit if config.max_sim_time_s is None else min(world.time_limit, config.max_sim_time_s)
     n_ticks = int(math.floor(limit / dt + 1e-9))
@@ -267,6 +310,9 @@ def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gu
         cmd = nav.update(pose, dt, scan.points_body if view is not None else None,
                          scan.pose if view is not None else None)
         parts["navigator"] += clock() - t0
+        if runlog is not None:
+            runlog.tick(pose, cmd, nav, scan.points_body if view is not None else None,
+                        scan.pose if view is not None else None)
         if cmd.stop_reason is not None:
             stops[cmd.stop_reason] += 1
         if view is not None and len(view):

@@ -1,15 +1,16 @@
 """Run the deploy runtime in the PyBullet twin: one world (`run`) or a seeded sweep (`sweep`).
 
   smartbsp twin run WORLD [--models DIR] [--planner smartbsp|exact] [--vehicle jetracer|diffdrive]
-                          [--tracker pid|pure_pursuit] [--seed S] [--gui] [--out DIR]
+                          [--tracker pid|pure_pursuit] [--seed S] [--gui] [--out DIR] [--log FILE | --no-log]
   smartbsp twin sweep --generator scenario1 --worlds 100 --seed S --jobs N
                       [--planner smartbsp --planner exact] --out DIR
 
 WORLD is a world file (.json/.yaml), a generator spec NAME:SEED (e.g. scenario1:7), or a ROS
-map_server YAML with --start X Y YAW --goal X Y. `run` writes OUT/result.json and OUT/path.png
-(OUT defaults to runs/<world name>) and exits 0 when the goal was reached, 1 when not, 2 on bad
-input. `sweep` writes OUT/<planner>/<world>/result.json and path.png per run as it finishes
-(re-running skips finished runs), then OUT/summary.json and OUT/summary.md. See docs/twin.md.
+map_server YAML with --start X Y YAW --goal X Y. `run` writes OUT/result.json, OUT/path.png and
+the run's MCAP log OUT/run.mcap (docs/logs.md; OUT defaults to runs/<world name>) and exits 0
+when the goal was reached, 1 when not, 2 on bad input. `sweep` writes OUT/<planner>/<world>/result.json
+and path.png per run as it finishes (re-running skips finished runs), then OUT/summary.json and
+OUT/summary.md. See docs/twin.md.
 """
 import json
 import logging
@@ -21,6 +22,7 @@ import time
 from dataclasses import dataclass, replace
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
+from deploy.runlog import add_log_arguments, log_path_for
 from deploy.stack import PLANNERS, TRACKERS
 from smartbsp.errors import InputError
 from smartbsp.files import write_json_atomic, write_text_atomic
@@ -45,6 +47,7 @@ def add_arguments(parser) -> None:
     run_p.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="goal, map worlds")
     run_p.add_argument("--goal-tolerance", type=float, default=0.5, help="map worlds: goal tolerance (m)")
     run_p.add_argument("--time-limit", type=float, default=120.0, help="map worlds: time limit (s)")
+    add_log_arguments(run_p)
     sweep_p = sub.add_parser("sweep", help="many seeded worlds in parallel, summary table per planner")
     sweep_p.add_argument("--generator", required=True, help="scenario1 | scenario2 | car_test1 | car_test2")
     sweep_p.add_argument("--worlds", type=int, default=100, help="number of worlds (default 100)")
@@ -160,9 +163,9 @@ def _run_one(args) -> int:
         # PyBullet's GUI would print "cannot connect to X server" and end the process itself
         raise InputError("--gui needs a display (DISPLAY is not set); run headless without --gui")
     world, source = resolve_world(args.world, args.start, args.goal, args.goal_tolerance, args.time_limit)
-    result = run_closed_loop(world, args.planner, args.models, args.vehicle, args.tracker, args.seed, args.gui,
-                             _config(args), world_file=source)
     out = args.out or os.path.join("runs", world.name)
+    result = run_closed_loop(world, args.planner, args.models, args.vehicle, args.tracker, args.seed, args.gui,
+                             _config(args), world_file=source, log_path=log_path_for(args, out))
     data = write_run(result, out)
     log.info("%s -> %s", summary_line(data), out)
     return 0 if result.reached else 1
