@@ -1,14 +1,20 @@
 """Drive the car: LiDAR + Algorithm 1 (ONNX actors) + path tracker + motor bridge, to a goal.
 
 The goal is given in metres relative to the car's pose at start (x forward, y left). Any error,
-Ctrl-C or SIGTERM commands zero speed and centred steering before the program exits.
+Ctrl-C or SIGTERM commands zero speed and centred steering before the program exits. The run is
+logged to OUT/run.mcap (an MCAP file Foxglove opens; `smartbsp replay` plans it again; docs/logs.md).
 
 Examples:
   smartbsp drive --bridge serial:///dev/ttyACM0 --lidar rplidar:///dev/ttyUSB0 --goal 3 0
   smartbsp drive --bridge can:socketcan:can0 --lidar udp://127.0.0.1:9500 --goal 2 1 --planner exact
 """
+import dataclasses
 import logging
 import math
+import os
+import time
+
+from .runlog import add_log_arguments, log_path_for
 
 log = logging.getLogger("smartbsp.drive")
 
@@ -42,6 +48,8 @@ def add_arguments(parser):
     parser.add_argument("--replan-fraction", type=float, default=0.1, help="replan after this fraction of the path")
     parser.add_argument("--goal-tolerance", type=float, default=0.3, help="metres (default 0.3)")
     parser.add_argument("--time-limit", type=float, default=300.0, help="seconds (default 300)")
+    add_log_arguments(parser)
+    parser.add_argument("--out", metavar="DIR", help="run folder for the log (default runs/drive/<UTC start time>)")
 
 
 def run(args) -> int:
@@ -70,7 +78,22 @@ def run(args) -> int:
                             providers=[p for p in args.providers.split(",") if p])
     tracker = build_tracker(args.tracker, JETRACER, args.speed)
     scan_source = make_scan_source(args.lidar, lidar_params)
-    with sigterm_raises(), make_bridge(args.bridge, JETRACER) as bridge, scan_source as scans:
-        result = drive(bridge, scans, planner, tracker, args.goal, config, nav)
+    out = args.out or os.path.join("runs", "drive", time.strftime("%Y%m%d-%H%M%S", time.gmtime()))
+    log_path = log_path_for(args, out)
+    runlog = None
+    if log_path is not None:
+        from .runlog import RunLog
+
+        runlog = RunLog(log_path, run={"command": "drive", "bridge": args.bridge, "lidar": args.lidar,
+                                       "goal_rel": list(args.goal), "planner": args.planner, "models": args.models,
+                                       "tracker": args.tracker, "speed_mps": args.speed},
+                        vehicle=JETRACER, lidar_offset_m=(mount[0], mount[1]))
+    result = None
+    try:
+        with sigterm_raises(), make_bridge(args.bridge, JETRACER) as bridge, scan_source as scans:
+            result = drive(bridge, scans, planner, tracker, args.goal, config, nav, runlog=runlog)
+    finally:
+        if runlog is not None:
+            runlog.close(dataclasses.asdict(result) if result is not None else None)
     log.info("%s", describe(result))
     return 0 if result.outcome == "reached" else 1

@@ -85,11 +85,12 @@ def goal_in_odometry_frame(start_pose: Sequence[float], goal_rel: Sequence[float
 
 def drive(bridge, scans, planner, tracker, goal_rel: Sequence[float], config: DriveConfig = DriveConfig(),
           nav_config: Optional[NavigatorConfig] = None, clock: Callable[[], float] = time.monotonic,
-          sleep: Callable[[float], None] = time.sleep) -> DriveResult:
+          sleep: Callable[[float], None] = time.sleep, runlog=None) -> DriveResult:
     """Drive to `goal_rel` (x, y metres, relative to the car at start) until reached or time runs out.
 
     `bridge` is an open MotorBridge, `scans` an open ScanSource (LaserScans in the body frame's
-    orientation, centred on the LiDAR). Raises whatever failed, after commanding a stop.
+    orientation, centred on the LiDAR). `runlog`: a deploy.runlog.RunLog that every tick goes
+    into (the caller closes it). Raises whatever failed, after commanding a stop.
     """
     dt = 1.0 / config.control_hz
     nav_config = nav_config or NavigatorConfig(planning_origin_m=tuple(config.lidar_offset_m))
@@ -99,6 +100,8 @@ def drive(bridge, scans, planner, tracker, goal_rel: Sequence[float], config: Dr
         odo = bridge.odometry
         start = (odo.x, odo.y, odo.yaw)
         goal = goal_in_odometry_frame(start, goal_rel)
+        if runlog is not None:
+            planner = runlog.watch(planner)
         nav = Navigator(planner, tracker, goal, nav_config)
         log.info("driving to %.2f, %.2f m (odometry frame %.2f, %.2f)", goal_rel[0], goal_rel[1], *goal)
         t0 = clock()
@@ -140,6 +143,10 @@ def drive(bridge, scans, planner, tracker, goal_rel: Sequence[float], config: Dr
                               scan.timestamp, history[0][0], history[-1][0],
                               "oldest" if scan.timestamp < history[0][0] else "newest")
             cmd = nav.update(pose, dt, points, scan_pose)
+            if runlog is not None:
+                runlog.tick(pose, cmd, nav, points, scan_pose, status={
+                    "link_outage_ticks": outages, "bridge": dict(bridge.counters),
+                    "lidar": dict(scan.counters) if scan is not None else {}})
             if cmd.stop_reason == "goal":
                 outcome = "reached"
                 break

@@ -23,6 +23,7 @@ COMMANDS = {
     "twin": "twin.cmd_twin",
     "hil": "twin.cmd_hil",
     "drive": "deploy.cmd_drive",
+    "replay": "deploy.cmd_replay",
 }
 
 def _available_commands():

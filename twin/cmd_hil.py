@@ -2,6 +2,7 @@
 
   smartbsp hil WORLD [--bridge serial|can] [--models DIR] [--planner smartbsp|exact]
                      [--tracker pure_pursuit|pid] [--speed V] [--max-time T] [--stuck-time T] [--out DIR]
+                     [--log FILE | --no-log]
 
 What runs: the vehicle side is exactly what `smartbsp drive` runs on the Jetson (deploy.drive with
 the real motor bridge and the real RPLIDAR driver, the ONNX actors or the exact planner); the
@@ -20,8 +21,9 @@ emulators on the same wire protocols:
 Everything runs on the wall clock, so a run takes as long as the drive (real_time_factor ~1).
 The outcome is judged on the twin's ground truth, as in `smartbsp twin run` (collision, reached,
 stuck, timeout after the world's time_limit or --max-time seconds of wall time). Writes
-OUT/result.json (the keys of `twin run` plus HIL extras, docs/twin.md) and OUT/path.png; OUT
-defaults to runs/hil/<world name>. Exit status: 0 reached, 1 not reached (or the rig failed),
+OUT/result.json (the keys of `twin run` plus HIL extras, docs/twin.md), OUT/path.png and the
+vehicle side's MCAP log OUT/run.mcap (docs/logs.md); OUT defaults to runs/hil/<world name>.
+Exit status: 0 reached, 1 not reached (or the rig failed),
 2 invalid input. The car always ends stopped: zero speed, centred steering.
 
 WORLD is a world file (.json/.yaml), a generator spec NAME:SEED, or a map_server YAML with
@@ -34,6 +36,7 @@ log = logging.getLogger("smartbsp.hil")
 
 
 def add_arguments(parser) -> None:
+    from deploy.runlog import add_log_arguments
     from deploy.stack import PLANNERS, TRACKERS
     from twin.hil import BRIDGES, HilConfig
 
@@ -56,10 +59,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="goal, map worlds")
     parser.add_argument("--goal-tolerance", type=float, default=0.5, help="map worlds: goal tolerance (m)")
     parser.add_argument("--time-limit", type=float, default=120.0, help="map worlds: time limit (s)")
+    add_log_arguments(parser)
 
 
 def run(args) -> int:
     from deploy.bridge import sigterm_raises
+    from deploy.runlog import log_path_for
     from twin.cmd_twin import resolve_world, summary_line
     from twin.hil import HilConfig, HilError, hil_run, write_hil
 
@@ -69,7 +74,8 @@ def run(args) -> int:
     out = args.out or os.path.join("runs", "hil", world.name)
     try:
         with sigterm_raises():
-            result = hil_run(world, args.models, args.planner, config, seed=args.seed, world_file=source)
+            result = hil_run(world, args.models, args.planner, config, seed=args.seed, world_file=source,
+                             log_path=log_path_for(args, out))
     except HilError as exc:
         log.error("%s (the car was stopped)", exc)
         return 1

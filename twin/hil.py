@@ -45,7 +45,7 @@ from smartbsp.errors import InputError
 from smartbsp.frames import to_child, to_parent, wrap_angle
 from smartbsp.lidar import beam_angles, filter_to_fov
 from smartbsp.vehicle import JETRACER, steer_from_yaw_rate
-from twin.closed_loop import POINT_CELL_M, RunResult, planner_spec, result_models
+from twin.closed_loop import POINT_CELL_M, RunResult, open_run_log, planner_spec, result_models
 from twin.metrics import footprint_clearances, latency_percentiles_ms, mean_abs_curvature, path_length
 from twin.sim import Twin, TwinConfig
 from twin.timing import Timing
@@ -330,7 +330,7 @@ class _RecordingPlanner:
         self._fov = math.radians(spec.fov_deg)
         self._range = spec.range_m
         self.latencies_s: List[float] = []
-        self.paths: List[np.ndarray] = []
+        self.world_paths: List[np.ndarray] = []  # not `paths`: that is the planner's PathSet
         self.points: List[np.ndarray] = []
         self.last_source: Optional[str] = None
 
@@ -349,7 +349,7 @@ class _RecordingPlanner:
         self.latencies_s.append(time.perf_counter() - t0)
         self.last_source = plan.source
         if plan.ok:
-            self.paths.append(to_parent(plan.path, frame))
+            self.world_paths.append(to_parent(plan.path, frame))
         view = filter_to_fov(points_body, self._fov, self._range)
         if len(view):
             self.points.append(to_parent(view, frame))
@@ -366,12 +366,13 @@ class VehicleSide(threading.Thread):
     commands a stop on the way out, exactly as when its own time limit runs out on the car."""
 
     def __init__(self, bridge_spec: str, lidar_spec: str, planner, tracker, goal_rel, drive_config, nav_config,
-                 on_ready, startup_timeout_s: float):
+                 on_ready, startup_timeout_s: float, runlog=None):
         super().__init__(name="hil vehicle (deploy.drive)", daemon=True)
         self.bridge_spec, self.lidar_spec = bridge_spec, lidar_spec
         self.planner, self.tracker, self.goal_rel = planner, tracker, goal_rel
         self.drive_config, self.nav_config = drive_config, nav_config
         self.on_ready, self.startup_timeout_s = on_ready, startup_timeout_s
+        self.runlog = runlog
         self.ready = threading.Event()
         self.result = None
         self.error: Optional[BaseException] = None
@@ -406,7 +407,7 @@ class VehicleSide(threading.Thread):
                 self.on_ready()
                 if self._ended_at is None:
                     self.result = drive(bridge, scans, self.planner, self.tracker, self.goal_rel, self.drive_config,
-                                        self.nav_config, clock=self.clock, sleep=self.sleep)
+                                        self.nav_config, clock=self.clock, sleep=self.sleep, runlog=self.runlog)
         except _RunEnded:
             pass
         except BaseException as exc:  # noqa: BLE001 - reported in the result / by the supervisor
@@ -498,8 +499,10 @@ def _goal_in_start_frame(world: World) -> Tuple[float, float]:
 
 
 def hil_run(world: World, models: Optional[str] = None, planner: str = "smartbsp",
-            config: HilConfig = HilConfig(), seed: int = 0, world_file: Optional[str] = None) -> HilResult:
-    """Drive `world` with deploy.drive over the emulated JetRacer hardware played by the twin."""
+            config: HilConfig = HilConfig(), seed: int = 0, world_file: Optional[str] = None,
+            log_path: Optional[str] = None) -> HilResult:
+    """Drive `world` with deploy.drive over the emulated JetRacer hardware played by the twin;
+    `log_path`: the vehicle side logs the run there (deploy.runlog, the car's odometry frame)."""
     from deploy.drive import DriveConfig
 
     if (world.vehicle or "jetracer") != "jetracer":
@@ -520,9 +523,14 @@ def hil_run(world: World, models: Optional[str] = None, planner: str = "smartbsp
         twin.close()
         raise
     rec = _RecordingPlanner(inner, hw, mount, planner_spec(world))
+    runlog = None
+    if log_path is not None:
+        runlog = open_run_log(log_path, world, "hil", planner, "jetracer", config.tracker, seed, world_file, mount,
+                              odometry_start=world.start)
     emulators = vehicle = None
     wall_launch = time.monotonic()
     extras: Dict[str, Any] = {"mode": "hil", "bridge": config.bridge}
+    failed = True
     try:
         hw.start()
         emulators = _Emulators(hw, config)
@@ -535,15 +543,23 @@ def hil_run(world: World, models: Optional[str] = None, planner: str = "smartbsp
             DriveConfig(time_limit_s=hw.limit_s + 30.0, ready_timeout_s=config.startup_timeout_s,
                         lidar_offset_m=mount),
             navigator_config(JETRACER, mount, world.goal_tolerance),
-            hw.begin_run, config.startup_timeout_s)
+            hw.begin_run, config.startup_timeout_s, runlog)
         vehicle.start()
         _supervise(hw, vehicle, config, wall_launch)
         extras["startup_s"] = round(hw.wall_start - wall_launch, 3)
         extras.update(emulators.counters())  # over the run, before the shutdown's own frames and timeouts
+        failed = False
     finally:
-        stopped = _shut_down(hw, vehicle, emulators)
+        try:
+            stopped = _shut_down(hw, vehicle, emulators)
+        finally:
+            if failed and runlog is not None:  # after the shutdown: the drive loop has stopped writing
+                runlog.close()
     extras.update(stopped)
-    return _result(world, world_file, planner, models, config, seed, hw, vehicle, rec, extras)
+    result = _result(world, world_file, planner, models, config, seed, hw, vehicle, rec, extras)
+    if runlog is not None:
+        runlog.close(result.to_json())
+    return result
 
 
 def _supervise(hw: TwinHardware, vehicle: VehicleSide, config: HilConfig, wall_launch: float) -> None:
@@ -620,7 +636,7 @@ def _result(world, world_file, planner, models, config, seed, hw: TwinHardware, 
         plan_latency_ms=latency_percentiles_ms(rec.latencies_s),
         safety_stops=stats.safety_stops, blocked=stats.by_source["blocked"],
         sources={s: int(stats.by_source[s]) for s in SOURCES}, final_distance_m=final_dist,
-        trajectory=traj, observed_points=pts, planned_paths=tuple(rec.paths), world_data=world,
+        trajectory=traj, observed_points=pts, planned_paths=tuple(rec.world_paths), world_data=world,
         last_source=rec.last_source, recoveries=drive_result.recoveries if drive_result is not None else 0)
     odo = vehicle.bridge.odometry if vehicle.bridge is not None else None
     if odo is not None and len(traj):
