@@ -6,7 +6,7 @@ and models. `replay` builds a planner from that configuration, with the logged m
 models, or the exact planner, plans every cycle again and compares, cycle by cycle:
 
 - source: the Algorithm-1 branch (actor, fallback_target, exact_fallback, blocked, ...)
-- path: the chosen path (its target sector or control points)
+- path: the chosen path (its target sector, or its control points beyond 1e-9 m)
 - collision: whether the chosen path collides (the cost's obstacle term)
 - cost: the chosen path's total cost (beyond 1e-9 relative)
 - grid / safety_stop: the grid binned from the points, the stop zone (differ only when the
@@ -30,7 +30,10 @@ from .runlog import META_PLANNER, LogContents, decode_points, planner_config_fro
 log = logging.getLogger(__name__)
 
 FIELDS = ("source", "path", "collision", "cost", "grid", "safety_stop")
+# a run logged on the car (numpy 1.19) and replayed on a workstation (numpy 2) differs by rounding
+# alone (1e-18 m in a direct path's control points): below these, a decision is the same
 COST_RTOL = 1e-9
+PATH_TOL_M = 1e-9
 
 
 @dataclass(frozen=True)
@@ -98,8 +101,8 @@ def compare(logged: Dict[str, Any], replayed: Dict[str, Any]) -> Tuple[str, ...]
     out = []
     if logged["source"] != replayed["source"]:
         out.append("source")
-    if logged["target_sector"] != replayed["target_sector"] or not np.array_equal(
-            np.asarray(logged["control_points"]), np.asarray(replayed["control_points"])):
+    a, b = np.asarray(logged["control_points"]), np.asarray(replayed["control_points"])
+    if logged["target_sector"] != replayed["target_sector"] or a.shape != b.shape or np.abs(a - b).max() > PATH_TOL_M:
         out.append("path")
     if (logged["cost"]["obs"] > 0.5) != (replayed["cost"]["obs"] > 0.5):
         out.append("collision")

@@ -35,6 +35,15 @@ points = scan_to_points(ranges, -math.pi, 2 * math.pi / 360)
 plan = planner.plan(points, (5.0, 0.0))
 nav = Navigator(planner, PurePursuitTracker(), (5.0, 0.0))
 cmd = nav.update((0.0, 0.0, 0.0), 0.02, points)
+import os
+from deploy.replay import replay
+from deploy.runlog import RunLog, read_log
+other_log = os.environ.get("SMOKE_REPLAY")  # a log another interpreter wrote, replayed here
+log_path = os.environ["SMOKE_LOG"]
+with RunLog(log_path, run={"command": "smoke"}) as runlog:
+    logged_nav = Navigator(runlog.watch(planner), PurePursuitTracker(), (5.0, 0.0))
+    runlog.tick((0.0, 0.0, 0.0), logged_nav.update((0.0, 0.0, 0.0), 0.02, points), logged_nav, points)
+contents = read_log(log_path)
 frames = FrameDecoder().feed(b"\x00garbage" + encode_velocity(0.3, 0.0, 0.5))
 samples = SampleDecoder().feed(b"".join(encode_sample(i == 0, 40, i, 1000.0) for i in range(8)))
 print(json.dumps({
@@ -42,35 +51,49 @@ print(json.dumps({
     "heavy": sorted({"torch", "scipy", "onnx", "pybullet", "matplotlib"} & set(sys.modules)),
     "probs": probs.tolist(), "source": plan.source, "ok": plan.ok, "speed": cmd.speed,
     "frames": len(frames), "samples": len(samples),
+    "log": sorted({m.topic for m in contents.messages}), "log_complete": contents.complete,
+    "log_source": contents.topic("/planner/cycle")[0].data["source"],
+    "replay_differing": len(replay(other_log or log_path).differing),
 }))
 '''
 
 
-def run_smoke(python):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+def run_smoke(python, log_path, replay_log=None):
+    env = dict(os.environ, PYTHONPATH=str(ROOT), SMOKE_LOG=str(log_path), SMOKE_REPLAY=str(replay_log or ""))
     res = subprocess.run([python, "-c", SMOKE], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 @pytest.fixture(scope="module")
-def here():
-    return run_smoke(sys.executable)
+def here_log(tmp_path_factory):
+    return tmp_path_factory.mktemp("smoke") / "run.mcap"
+
+
+@pytest.fixture(scope="module")
+def here(here_log):
+    return run_smoke(sys.executable, here_log)
 
 
 def test_runtime_imports_no_torch_scipy_or_onnx(here):
     assert here["heavy"] == []
     assert here["ok"] and here["source"] in ("actor", "fallback_target") and here["speed"] > 0
     assert here["frames"] == 1 and here["samples"] == 8
+    assert here["log_complete"] and here["log_source"] == here["source"] and here["replay_differing"] == 0
+    assert {"/tf", "/scan", "/planner/cycle", "/cmd"} <= set(here["log"])
 
 
 @pytest.mark.skipif(not os.environ.get("SMARTBSP_PY38_PYTHON"),
                     reason="set SMARTBSP_PY38_PYTHON to a Python 3.8 venv with docker/requirements-jetson.txt "
                            "(.ci/run does)")
-def test_runtime_on_the_jetson_stack(here):
-    old = run_smoke(os.environ["SMARTBSP_PY38_PYTHON"])
+def test_runtime_on_the_jetson_stack(here, here_log, tmp_path):
+    # its own run log, and a replay of the one this interpreter wrote: the same decisions on both stacks
+    old = run_smoke(os.environ["SMARTBSP_PY38_PYTHON"], tmp_path / "run.mcap", here_log)
     assert old["python"] == [3, 8] and old["numpy"].startswith("1.19") and old["onnxruntime"].startswith("1.10")
     assert old["heavy"] == []
     np.testing.assert_allclose(old["probs"], here["probs"], atol=1e-6)  # same models, same numbers
     assert (old["source"], old["ok"], old["speed"], old["frames"], old["samples"]) == (
         here["source"], here["ok"], here["speed"], here["frames"], here["samples"])
+    assert (old["log"], old["log_complete"], old["log_source"]) == (here["log"], here["log_complete"],
+                                                                    here["log_source"])  # mcap 1.5 on 3.8
+    assert old["replay_differing"] == 0
