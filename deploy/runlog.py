@@ -205,9 +205,7 @@ class RunLog:
         if self._goal is None:
             self._goal = (float(nav.goal[0]), float(nav.goal[1]))
             self._scene_due = True
-        self._write("/tf", now, {"transforms": [
-            self._transform(now, ODOM, BASE_LINK, x, y, yaw),
-            self._transform(now, BASE_LINK, LIDAR, self._lidar_offset[0], self._lidar_offset[1], 0.0)]})
+        self._write("/tf", now, {"transforms": [self._transform(now, ODOM, BASE_LINK, x, y, yaw)]})
         taken = (x, y, yaw) if scan_pose is None else tuple(float(v) for v in scan_pose[:3])
         if points_body is not None:
             self._write("/scan", now, _cloud(now, np.asarray(points_body, dtype=np.float64).reshape(-1, 2), taken))
@@ -287,6 +285,9 @@ class RunLog:
         if self._obstacles:
             entities.append(fx.scene_entity(now, ODOM, "obstacles", lines=self._obstacles))
         self._write("/scene", now, {"deletions": [], "entities": entities})
+        # the LiDAR's mount does not move: with the scene, once a second, not with every tick's pose
+        self._write("/tf", now, {"transforms": [
+            self._transform(now, BASE_LINK, LIDAR, self._lidar_offset[0], self._lidar_offset[1], 0.0)]})
         self._scene_due = False
 
     def _cycle(self, now, frame, points, goal, plan, latency_s, nav) -> None:

@@ -162,8 +162,10 @@ def test_the_drive_loops_log_reads_back_with_foxglove_schemas(actors, tmp_path):
     assert {summary.channels[i].topic: n for i, n in stats.items()} == counts
     assert all(a <= b for a, b in zip(times, times[1:]))  # in file order, never back in time
     assert names == FRAMES
-    # one tf and one command per control tick, a cycle per replan, a scan at least per replan
-    assert counts["/tf"] == counts["/cmd"] > counts["/scan"] >= counts["/planner/cycle"] == result.replans
+    # one pose and one command per control tick (and the LiDAR's mount with each scene), a cycle per
+    # replan, a scan at least per replan
+    assert counts["/tf"] == counts["/cmd"] + counts["/scene"] and counts["/cmd"] > counts["/scan"]
+    assert counts["/scan"] >= counts["/planner/cycle"] == result.replans
     assert counts["/planner/path"] == counts["/planner/scene"] == result.replans and counts["/status"] >= 1
     # the planner's exact inputs, bit for bit, and its decisions
     for (points, goal), logged in zip(planner.inputs, cycles):
@@ -261,7 +263,7 @@ def test_a_killed_writer_loses_at_most_the_last_second(tmp_path):
             proc.kill()
     contents = read_log(path)
     assert not contents.complete  # no summary, no footer: it was cut off
-    tf = contents.topic("/tf")
+    tf = [m for m in contents.topic("/tf") if m.data["transforms"][0]["child_frame_id"] == "base_link"]
     assert len(tf) >= 100 and contents.metadata["smartbsp.run"]["command"] == "test"
     # everything up to a second before the last tick the writer reported is in the file
     assert tf[-1].log_time >= stamps[-1] - 1_000_000_000
