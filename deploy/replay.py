@@ -132,14 +132,33 @@ def replay_planner(contents: LogContents, models: Optional[str] = None, exact: b
     if exact or (models is None and meta.get("planner") == "exact"):
         return Planner(None, config), "exact", None
     if models is None:
-        logged = (meta.get("models") or {}).get("folder")
-        if not logged or not os.path.isdir(logged):
-            raise InputError(f"{contents.path}: the run's models folder {logged!r} is not here; "
-                             "give --models DIR or --planner exact")
-        models = logged
+        models = _runs_models(contents, meta.get("models") or {})
     from .actors import load_actors
 
     return Planner(load_actors(models, config.spec, providers), config), "smartbsp", os.fspath(models)
+
+
+def _runs_models(contents: LogContents, logged: Dict[str, Any]) -> str:
+    """The run's models folder: as logged when it is here, else the shipped folder with the same
+    actor files (a log from the car names the car's install)."""
+    import json
+
+    from .actors import SHIPPED_MODELS
+
+    folder = logged.get("folder")
+    if folder and os.path.isdir(folder):
+        return folder
+    for shipped in SHIPPED_MODELS:
+        try:
+            with open(shipped / "manifest.json", encoding="utf-8") as f:
+                actors = sorted(json.load(f)["actors"], key=lambda a: a["target_sector"])
+        except (OSError, ValueError, KeyError):
+            continue
+        if [a.get("sha256") for a in actors] == logged.get("sha256"):
+            log.info("the run's models %s are not here: the shipped %s has the same actor files", folder, shipped)
+            return os.fspath(shipped)
+    raise InputError(f"{contents.path}: the run's models folder {folder!r} is not here, nor a shipped one with "
+                     "its actor files; give --models DIR or --planner exact")
 
 
 def replay(path, models: Optional[str] = None, exact: bool = False, providers=None) -> ReplayReport:

@@ -7,9 +7,10 @@ import shutil
 import pytest
 
 from deploy.actors import DEFAULT_MODELS
-from deploy.replay import replay
+from deploy.replay import replay, replay_planner
 from deploy.runlog import read_log
 from smartbsp.cli import main
+from smartbsp.errors import InputError
 
 pytest.importorskip("pybullet")
 
@@ -86,3 +87,15 @@ def test_replay_of_a_log_that_is_not_one_exits_2(tmp_path):
     bad.write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 10)
     assert main(["replay", str(bad)]) == 2
     assert main(["replay", str(tmp_path / "missing.mcap")]) == 2
+
+
+def test_a_log_from_the_car_finds_the_shipped_models_by_their_files(logged_run):
+    out, _ = logged_run
+    contents = read_log(out / "run.mcap")
+    logged = contents.metadata["smartbsp.planner"]["models"]
+    logged["folder"] = "/opt/venv/lib/python3.8/site-packages/deploy/models"  # the car's install, not here
+    _, kind, folder = replay_planner(contents)
+    assert (kind, folder) == ("smartbsp", str(DEFAULT_MODELS))
+    logged["sha256"] = logged["sha256"][::-1]  # files no shipped folder has
+    with pytest.raises(InputError, match="--models DIR"):
+        replay_planner(contents)
