@@ -18,12 +18,12 @@ from test_drive import ANGLES, GOAL, OBSTACLE, OFFSET, ray_circle  # the post an
 
 from deploy.actors import DEFAULT_MODELS, load_actors
 from deploy.bridge.base import Odometry
-from deploy.cmd_drive import build_tracker
 from deploy.drive import DriveConfig, drive
 from deploy.lidar.scan import make_scan
 from deploy.navigator import NavigatorConfig
 from deploy.planner import Planner
 from deploy.runlog import LOG_NAME, RunLog, add_log_arguments, decode_points, log_path_for, read_log
+from deploy.stack import build_tracker
 from smartbsp.errors import InputError
 from smartbsp.grid import GridSpec
 from smartbsp.vehicle import JETRACER
@@ -131,7 +131,7 @@ def test_the_drive_loops_log_reads_back_with_foxglove_schemas(actors, tmp_path):
     path = tmp_path / LOG_NAME
     with RunLog(path, run={"command": "drive"}, vehicle=JETRACER, lidar_offset_m=OFFSET,
                 clock_ns=lambda: int(round(car.t * 1e9))) as runlog:
-        result = drive(car, FakeScans(car), planner, build_tracker("pure_pursuit", 0.3, JETRACER), GOAL,
+        result = drive(car, FakeScans(car), planner, build_tracker("pure_pursuit", JETRACER, 0.3), GOAL,
                        DriveConfig(time_limit_s=20.0, lidar_offset_m=OFFSET),
                        NavigatorConfig(goal_tolerance_m=0.15, planning_origin_m=OFFSET),
                        clock=lambda: car.t, sleep=car.advance, runlog=runlog)
