@@ -2,7 +2,7 @@
 
   smartbsp replay LOG [--models DIR | --planner exact] [--out DIR]
 
-LOG is an MCAP run log of `smartbsp drive`, `hil`, `twin run` or the ROS node (run.mcap beside
+LOG is an MCAP run log of `smartbsp drive`, `hil` or `twin run` (run.mcap beside
 result.json). Every planning cycle is planned again from the exact points and goal the planner
 got, with the planner configuration the run used and either the run's own models (default), the
 models in DIR, or the exact planner, and compared with the logged decision: source, chosen path,
