@@ -60,8 +60,9 @@ PLANNING_CYCLE = fx.object_schema("smartbsp.PlanningCycle", {
     "cost": fx.object_schema(None, {k: fx.NUMBER for k in ("dist", "curv", "obs", "total")}),
     "safety_stop": fx.BOOLEAN,
     "grid": {"type": "array", "items": {"type": "array", "items": fx.NUMBER}},
-    "candidates": {"type": "array", "items": fx.object_schema(None, {"target_sector": fx.UINT, "path_index": fx.UINT,
-                                                              "collides": fx.BOOLEAN})},
+    "candidates": {"type": "array", "items": fx.object_schema(None, {
+        "target_sector": fx.UINT, "path_index": fx.UINT, "collides": fx.BOOLEAN,
+        "dist": fx.NUMBER, "curv": fx.NUMBER, "total": fx.NUMBER})},
     "latency_ms": fx.NUMBER,
 }, description="One planning cycle: the planner's exact inputs (planning frame: the LiDAR's position, the "
                "body's axes; points are little-endian float64 x, y pairs) and its decision")
@@ -317,7 +318,8 @@ class RunLog:
 
 
 def _candidates(planner, plan) -> List[Dict[str, Any]]:
-    """The actors' argmax paths of a cycle in which the actors ran (the grid's collisions only)."""
+    """The actors' argmax paths of a cycle in which the actors ran, each with its cost toward its own
+    target (the collision term from the grid's cells; the planner also checks the near field)."""
     from smartbsp.paths import choice_index, probs_to_choices
 
     actors = getattr(planner, "actors", None)
@@ -326,8 +328,13 @@ def _candidates(planner, plan) -> List[Dict[str, Any]]:
     index = choice_index(probs_to_choices(actors.probs(np.asarray(plan.grid, dtype=np.float32)[None])[0]))
     occupied = np.asarray(plan.grid).reshape(SECTORS * RINGS) < 0.5
     collides = (planner.paths.footprint[index] & occupied).any(axis=1)
-    return [{"target_sector": k, "path_index": int(i), "collides": bool(c)}
-            for k, (i, c) in enumerate(zip(index, collides))]
+    w = planner.config.weights
+    out = []
+    for k, (i, c) in enumerate(zip(index, collides)):
+        dist, curv = float(planner.paths.dist_cost[k, i]), float(planner.paths.curv_cost[i])
+        out.append({"target_sector": k, "path_index": int(i), "collides": bool(c), "dist": dist, "curv": curv,
+                    "total": w.dist * dist + w.curv * curv + w.obs * float(c)})
+    return out
 
 
 def _cloud(now: int, points: np.ndarray, taken: Sequence[float]) -> Dict[str, Any]:

@@ -174,6 +174,11 @@ def test_the_drive_loops_log_reads_back_with_foxglove_schemas(actors, tmp_path):
     assert [c["cycle"] for c in cycles] == list(range(result.replans))
     assert {c["source"] for c in cycles} <= {"direct", "actor", "fallback_target", "exact_fallback", "blocked"}
     assert any(c["candidates"] for c in cycles)  # the actors ran: their five paths are drawn
+    assert any(c["source"] in ("actor", "fallback_target") for c in cycles)
+    for c in cycles:
+        if c["source"] in ("actor", "fallback_target"):  # an actor's path was taken: its candidate, free
+            taken = c["candidates"][c["target_sector"]]
+            assert not taken["collides"] and taken["total"] == pytest.approx(c["cost"]["total"], abs=1e-9)
     contents = read_log(path)
     assert contents.complete and contents.metadata["smartbsp.planner"]["planner"] == "smartbsp"
     assert contents.metadata["smartbsp.result"]["replans"] == result.replans
