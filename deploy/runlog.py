@@ -201,6 +201,7 @@ class RunLog:
     def tick(self, pose: Sequence[float], cmd, nav, points_body: Optional[np.ndarray] = None,
              scan_pose: Optional[Sequence[float]] = None, status: Optional[Dict[str, Any]] = None) -> None:
         """One control tick: the pose, a new scan if any, the planning cycle it led to, the command."""
+        started = time.monotonic()  # a second between flushes counts from tick start to tick start
         now = self._now()
         x, y, yaw = (float(v) for v in pose[:3])
         if self._goal is None:
@@ -219,15 +220,15 @@ class RunLog:
         self._status = dict(status or {}, replans=int(nav.replans), recoveries=int(getattr(nav, "recoveries", 0)))
         if self._scene_due:
             self._scene(now)
-        if time.monotonic() - self._last_flush >= self._flush_interval_s:
+        if started - self._last_flush >= self._flush_interval_s:
             self._write_status(now)
             self._scene(now)  # again every second, so that a viewer that seeks still finds the car
-            self.flush()
+            self.flush(started)
 
-    def flush(self) -> None:
+    def flush(self, started: Optional[float] = None) -> None:
         """Close the chunk in progress and write it out (the loop's ticks do this every second)."""
         self._writer.flush()
-        self._last_flush = time.monotonic()
+        self._last_flush = time.monotonic() if started is None else started
 
     def close(self, result: Optional[Dict[str, Any]] = None) -> None:
         """Write the last status, `result` (result.json's dict) as metadata, the summary, and close."""

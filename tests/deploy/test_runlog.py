@@ -270,8 +270,9 @@ def test_a_killed_writer_loses_at_most_the_last_second(tmp_path):
     assert not contents.complete  # no summary, no footer: it was cut off
     tf = [m for m in contents.topic("/tf") if m.data["transforms"][0]["child_frame_id"] == "base_link"]
     assert len(tf) >= 100 and contents.metadata["smartbsp.run"]["command"] == "test"
-    # everything up to a second before the last tick the writer reported is in the file
-    assert tf[-1].log_time >= stamps[-1] - 1_000_000_000
+    # everything up to a second before the last tick the writer reported is in the file (the 10 ms:
+    # a tick reads its log time just after the clock that spaces the flushes)
+    assert tf[-1].log_time >= stamps[-1] - 1_010_000_000
     ticks = [m.data["transforms"][0]["translation"]["x"] for m in tf]
     assert np.allclose(np.diff(ticks), 0.01)  # whole, in order, none missing before the cut
     assert contents.topic("/status")  # the once-a-second status made it too
