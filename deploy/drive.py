@@ -22,9 +22,11 @@ from smartbsp.frames import to_parent, wrap_angle
 
 from .bridge import BridgeDisconnectedError, BridgeTimeoutError
 from .lidar import LidarError
-from .navigator import Navigator, NavigatorConfig
+from .navigator import NavCommand, Navigator, NavigatorConfig
 
 log = logging.getLogger(__name__)
+
+LINK_DOWN = NavCommand(0.0, 0.0, "link_down")  # what a tick with the motor link down commands (for the log)
 
 
 @dataclass(frozen=True)
@@ -121,6 +123,9 @@ def drive(bridge, scans, planner, tracker, goal_rel: Sequence[float], config: Dr
                     log.warning("%s; the car is held stopped while the bridge retries", exc)
                 outages += 1
                 bridge.stop()
+                if runlog is not None:  # the stop, logged (and the log flushed) while the link is down
+                    runlog.tick(pose, LINK_DOWN, nav,
+                                status={"link_outage_ticks": outages, "bridge": dict(bridge.counters)})
                 sleep(max(0.0, next_tick - clock()))
                 continue
             if scans.error is not None:

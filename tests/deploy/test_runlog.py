@@ -17,6 +17,7 @@ import pytest
 from test_drive import ANGLES, GOAL, OBSTACLE, OFFSET, ray_circle  # the post and the analytic LiDAR
 
 from deploy.actors import DEFAULT_MODELS, load_actors
+from deploy.bridge import BridgeDisconnectedError
 from deploy.bridge.base import Odometry
 from deploy.drive import DriveConfig, drive
 from deploy.lidar.scan import make_scan
@@ -73,16 +74,17 @@ class FakeCar:
     """The motor bridge of a kinematic bicycle on a fake clock: commands steer it, `advance` moves it."""
 
     name = "fake car"
-    counters = {"commands": 0}
 
     def __init__(self):
         self.t, self.x, self.y, self.yaw, self.speed, self.steer = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        self.counters = {"commands": 0}
 
     def wait_ready(self, timeout):
         pass
 
     def check(self):
-        pass
+        if 1.0 <= self.t < 1.3:  # the motor link is down for 0.3 s
+            raise BridgeDisconnectedError("fake car: link down")
 
     @property
     def odometry(self):
@@ -137,6 +139,7 @@ def test_the_drive_loops_log_reads_back_with_foxglove_schemas(actors, tmp_path):
                        clock=lambda: car.t, sleep=car.advance, runlog=runlog)
         runlog.close(dataclasses.asdict(result))  # as `smartbsp drive` does
     assert result.outcome == "reached" and result.replans == len(planner.inputs) >= 5
+    assert result.link_outage_ticks == 15  # 0.3 s at 50 Hz
 
     with open(path, "rb") as f:
         reader = mcap_reader.make_reader(f)
@@ -180,11 +183,14 @@ def test_the_drive_loops_log_reads_back_with_foxglove_schemas(actors, tmp_path):
             taken = c["candidates"][c["target_sector"]]
             assert not taken["collides"] and taken["total"] == pytest.approx(c["cost"]["total"], abs=1e-9)
     contents = read_log(path)
+    stops = [m.data["stop_reason"] for m in contents.topic("/cmd")]
+    assert stops.count("link_down") == result.link_outage_ticks  # each tick with the link down, logged
     assert contents.complete and contents.metadata["smartbsp.planner"]["planner"] == "smartbsp"
     assert contents.metadata["smartbsp.result"]["replans"] == result.replans
     assert contents.metadata["smartbsp.run"]["frames"]["lidar_offset_m"] == list(OFFSET)
     last = contents.topic("/status")[-1].data["counters"]
     assert last["replans"] == result.replans and last["bridge"]["commands"] > 0
+    assert last["link_outage_ticks"] == result.link_outage_ticks
 
 
 # Written from Foxglove's published schema definitions: each schema's required fields, and the
