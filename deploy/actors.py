@@ -82,7 +82,7 @@ def _session_options(threads: int) -> "ort.SessionOptions":
     return opts
 
 
-def _check_providers(providers: Sequence[Provider]) -> List[Provider]:
+def check_providers(providers: Sequence[Provider]) -> List[Provider]:
     available = ort.get_available_providers()
     out = []
     for p in providers:
@@ -312,7 +312,7 @@ def load_actors(models_dir=DEFAULT_MODELS, spec: GridSpec = GridSpec(), provider
     The five per-actor files always run on the CPU provider, for the checks and `probs_per_file`.
     """
     folder = Path(models_dir)
-    providers = _check_providers(DEFAULT_PROVIDERS if providers is None else providers)
+    providers = check_providers(DEFAULT_PROVIDERS if providers is None else providers)
     if threads < 1:
         raise InputError(f"threads must be >= 1, got {threads}")
     manifest = _read_manifest(folder, spec)

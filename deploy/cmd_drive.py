@@ -14,18 +14,26 @@ import math
 import os
 import time
 
+from smartbsp import validate as v
+from smartbsp.vehicle import JETRACER
+
 from .runlog import add_log_arguments, log_path_for
 
 log = logging.getLogger("smartbsp.drive")
 
 
 def add_arguments(parser):
-    parser.add_argument("--bridge", required=True, metavar="SPEC",
+    """Every value is checked here, while the arguments are parsed: a bad one exits with status 2
+    before any port opens (docs/errors.md)."""
+    from .bridge import check_bridge_spec
+    from .lidar import check_scan_spec
+
+    parser.add_argument("--bridge", required=True, metavar="SPEC", type=v.argtype(check_bridge_spec, name="spec"),
                         help="motor bridge: serial:///dev/ttyACM0, serial:socket://HOST:PORT, can:socketcan:can0, "
                              "can:slcan:/dev/ttyACM0, can:virtual:CH")
-    parser.add_argument("--lidar", required=True, metavar="SPEC",
+    parser.add_argument("--lidar", required=True, metavar="SPEC", type=v.argtype(check_scan_spec, name="spec"),
                         help="scan source: rplidar:///dev/ttyUSB0, rplidar:socket://HOST:PORT, udp://127.0.0.1:PORT")
-    parser.add_argument("--goal", required=True, nargs=2, type=float, metavar=("X", "Y"),
+    parser.add_argument("--goal", required=True, nargs=2, type=v.COORDINATE, metavar=("X", "Y"),
                         help="goal in metres relative to the car at start (x forward, y left)")
     parser.add_argument("--planner", choices=["smartbsp", "exact"], default="smartbsp",
                         help="smartbsp: the ONNX actors (default); exact: score all 625 paths")
@@ -36,36 +44,44 @@ def add_arguments(parser):
                              "TensorrtExecutionProvider,CUDAExecutionProvider")
     parser.add_argument("--tracker", choices=["pure_pursuit", "pid"], default="pure_pursuit",
                         help="path tracker (default pure_pursuit; pid: the paper's heading PID)")
-    parser.add_argument("--speed", type=float, default=0.3, help="cruise speed, m/s (default 0.3)")
-    parser.add_argument("--fov-deg", type=float, default=100.0, help="planner field of view (default 100)")
-    parser.add_argument("--range-m", type=float, default=3.0, help="planner range (default 3.0)")
-    parser.add_argument("--lidar-mount", nargs=3, type=float, metavar=("X", "Y", "YAW_DEG"), default=None,
+    parser.add_argument("--speed", type=v.real(0.0, JETRACER.max_speed_mps, lo_open=True), default=0.3,
+                        help=f"cruise speed, m/s, in (0, {JETRACER.max_speed_mps:g}] (default 0.3)")
+    parser.add_argument("--fov-deg", type=v.FOV_DEG, default=100.0, help="planner field of view (default 100)")
+    parser.add_argument("--range-m", type=v.POSITIVE, default=3.0, help="planner range (default 3.0)")
+    parser.add_argument("--lidar-mount", nargs=3, type=v.real(-MAX_MOUNT, MAX_MOUNT), metavar=("X", "Y", "YAW_DEG"),
+                        default=None,
                         help="LiDAR mount in the body frame (default: the JetRacer kit, 0.06 0 180)")
-    parser.add_argument("--lidar-reconnect-timeout", type=float, default=5.0, metavar="SECONDS",
+    parser.add_argument("--lidar-reconnect-timeout", type=v.NON_NEGATIVE, default=5.0, metavar="SECONDS",
                         help="rplidar: a port that fails, or sends nothing for 2 s, is reopened every 0.5 s "
                              "(the car stands still meanwhile); the run fails when no scan came for this long "
                              "(default 5; 0: at the first failure)")
-    parser.add_argument("--replan-fraction", type=float, default=0.1, help="replan after this fraction of the path")
-    parser.add_argument("--goal-tolerance", type=float, default=0.3, help="metres (default 0.3)")
-    parser.add_argument("--time-limit", type=float, default=300.0, help="seconds (default 300)")
+    parser.add_argument("--replan-fraction", type=v.FRACTION, default=0.1,
+                        help="replan after this fraction of the path, in (0, 1] (default 0.1)")
+    parser.add_argument("--goal-tolerance", type=v.POSITIVE, default=0.3, help="metres, > 0 (default 0.3)")
+    parser.add_argument("--time-limit", type=v.POSITIVE, default=300.0, help="seconds, > 0 (default 300)")
     add_log_arguments(parser)
-    parser.add_argument("--out", metavar="DIR", help="run folder for the log (default runs/drive/<UTC start time>)")
+    parser.add_argument("--out", metavar="DIR", type=v.OUT_DIR,
+                        help="run folder for the log (default runs/drive/<UTC start time>)")
+
+
+MAX_MOUNT = 360.0  # |yaw| (deg) of --lidar-mount: within a turn either way
+MAX_MOUNT_OFFSET_M = 1.0  # |x|, |y| of --lidar-mount: on the car (the JetRacer is 0.2 m long)
 
 
 def run(args) -> int:
     from smartbsp.errors import InputError
     from smartbsp.grid import GridSpec
-    from smartbsp.vehicle import JETRACER
 
     from .bridge import make_bridge, sigterm_raises
     from .drive import DriveConfig, describe, drive
     from .lidar import RPLidarParams, make_scan_source
     from .stack import build_planner, build_tracker, navigator_config
 
-    if not 0 < args.speed <= JETRACER.max_speed_mps:
-        raise InputError(f"--speed must be in (0, {JETRACER.max_speed_mps}] m/s, got {args.speed}")
     mount = args.lidar_mount or (JETRACER.lidar_mount_x_m, JETRACER.lidar_mount_y_m,
                                  math.degrees(JETRACER.lidar_mount_yaw_rad))
+    if max(abs(mount[0]), abs(mount[1])) > MAX_MOUNT_OFFSET_M:
+        raise InputError(f"--lidar-mount: X and Y must be within {MAX_MOUNT_OFFSET_M:g} m of the rear axle, "
+                         f"got {mount[0]:g} {mount[1]:g}")
     try:
         spec = GridSpec(fov_deg=args.fov_deg, range_m=args.range_m)
         nav = navigator_config(JETRACER, mount[:2], args.goal_tolerance, args.replan_fraction)
@@ -74,12 +90,18 @@ def run(args) -> int:
                                      reconnect_timeout_s=args.lidar_reconnect_timeout)
     except ValueError as exc:
         raise InputError(str(exc)) from None
-    planner = build_planner(args.planner, spec, JETRACER, args.models,
-                            providers=[p for p in args.providers.split(",") if p])
+    providers = [p for p in args.providers.split(",") if p]
+    if args.planner != "smartbsp":  # checked anyway: a bad argument is refused whatever the planner
+        from .actors import check_providers
+
+        check_providers(providers)
+    planner = build_planner(args.planner, spec, JETRACER, args.models, providers=providers)
     tracker = build_tracker(args.tracker, JETRACER, args.speed)
     scan_source = make_scan_source(args.lidar, lidar_params)
     out = args.out or os.path.join("runs", "drive", time.strftime("%Y%m%d-%H%M%S", time.gmtime()))
     log_path = log_path_for(args, out)
+    if log_path is not None and not args.log:
+        v.check_out_dir(out, "output folder")  # the default one too, before any port opens
     runlog = None
     if log_path is not None:
         from .runlog import RunLog
@@ -88,9 +110,11 @@ def run(args) -> int:
                                        "goal_rel": list(args.goal), "planner": args.planner, "models": args.models,
                                        "tracker": args.tracker, "speed_mps": args.speed},
                         vehicle=JETRACER, lidar_offset_m=(mount[0], mount[1]))
+    bridge = make_bridge(args.bridge, JETRACER)
     result = None
     try:
-        with sigterm_raises(), make_bridge(args.bridge, JETRACER) as bridge, scan_source as scans:
+        # the LiDAR first: a scan source that cannot open fails before the motor link is touched
+        with sigterm_raises(), scan_source as scans, bridge:
             result = drive(bridge, scans, planner, tracker, args.goal, config, nav, runlog=runlog)
     finally:
         if runlog is not None:

@@ -449,7 +449,9 @@ def read_log(path) -> LogContents:
 def add_log_arguments(parser) -> None:
     """`--log FILE` / `--no-log` for a command that runs the car (drive, hil, twin run)."""
     group = parser.add_mutually_exclusive_group()
-    group.add_argument("--log", metavar="FILE",
+    from smartbsp.validate import OUT_FILE
+
+    group.add_argument("--log", metavar="FILE", type=OUT_FILE,
                        help=f"MCAP run log to write (default: {LOG_NAME} in the output folder; docs/logs.md)")
     group.add_argument("--no-log", action="store_true", help="write no run log")
 

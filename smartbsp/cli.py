@@ -4,6 +4,10 @@ Each subcommand lives in its own module, imported only when that subcommand runs
 `smartbsp drive` on the car never imports training code and `--help` stays fast. A command
 module provides `add_arguments(parser)` and `run(args) -> int` (the exit status), and a module
 docstring whose first line is the command's one-line help.
+
+Errors (docs/errors.md): bad input of any kind (an argument, a file, a field; `InputError` or an
+argparse error) is one line and exit status 2; any other failure is one line naming the command
+and what failed, exit status 1, with the traceback only under `--debug`; Ctrl-C exits with 130.
 """
 import argparse
 import importlib
@@ -12,6 +16,11 @@ import logging
 import sys
 
 from .errors import EXIT_INVALID_INPUT, InputError
+
+EXIT_FAILED = 1
+EXIT_INTERRUPTED = 130
+GLOBAL_FLAGS = ("-v", "--verbose", "--debug")  # accepted anywhere on the line
+log = logging.getLogger("smartbsp")
 
 # name -> module; kept in the order a user meets them.
 COMMANDS = {
@@ -49,13 +58,27 @@ def _summary(module_name: str) -> str:
     return doc.splitlines()[0] if doc else ""
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse errors (a bad or missing argument) become InputError: one line, exit status 2,
+    through `main`'s handler, instead of argparse's usage block."""
+
+    def error(self, message):
+        raise InputError(f"{self.prog}: {message} (see {self.prog} --help)")
+
+
+def one_line(text) -> str:
+    """A message on one line (YAML and onnxruntime errors span several)."""
+    return " ".join(str(text).split())
+
+
 def build_parser(commands) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="smartbsp",
         description="SmartBSP: learned B-spline local planner for the JetRacer. "
         "Train, export to ONNX, verify, evaluate, run in the PyBullet twin, drive the car.",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument("--debug", action="store_true", help="print the traceback of an unexpected failure")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, module in commands.items():
         sub.add_parser(name, help=_summary(module), add_help=False)
@@ -63,29 +86,46 @@ def build_parser(commands) -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Run one command; returns the exit status (0 success, 1 failed or not reached, 2 bad input,
+    130 interrupted). Nothing escapes as a traceback unless --debug is given."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    verbose = debug or "-v" in argv or "--verbose" in argv
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
+                        format="%(levelname)s %(name)s: %(message)s")
+    name = next((a for a in argv if a not in GLOBAL_FLAGS), "")
+    try:
+        return _run(argv)
+    except InputError as exc:
+        log.error("%s", one_line(exc))
+        return EXIT_INVALID_INPUT
+    except KeyboardInterrupt:
+        log.error("interrupted")
+        return EXIT_INTERRUPTED
+    except Exception as exc:  # noqa: BLE001 - the last line of defence: one clear line, not a traceback
+        if debug:
+            log.exception("smartbsp %s failed", name)  # the traceback
+        else:
+            log.error("smartbsp %s failed: %s: %s (run with --debug for the traceback)", name,
+                      type(exc).__name__, one_line(exc))
+        return EXIT_FAILED
+
+
+def _run(argv) -> int:
     commands = _available_commands()
-    verbose = "-v" in argv or "--verbose" in argv
-    argv_wo_verbose = [a for a in argv if a not in ("-v", "--verbose")]
-    if not argv_wo_verbose or argv_wo_verbose[0] not in commands:
+    rest = [a for a in argv if a not in GLOBAL_FLAGS]
+    if not rest or rest[0] not in commands:
         parser = build_parser(commands)
-        parser.parse_args(argv)  # prints help / unknown-command errors
+        parser.parse_args(argv)  # prints help / raises InputError for an unknown command
         parser.print_help()
         return EXIT_INVALID_INPUT
-    name, rest = argv_wo_verbose[0], argv_wo_verbose[1:]
-    logging.basicConfig(
-        level=logging.DEBUG if verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
-    )
+    name, rest = rest[0], rest[1:]
     module = importlib.import_module(commands[name])
-    parser = argparse.ArgumentParser(prog="smartbsp " + name, description=module.__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = Parser(prog="smartbsp " + name, description=module.__doc__,
+                    formatter_class=argparse.RawDescriptionHelpFormatter)
     module.add_arguments(parser)
     args = parser.parse_args(rest)
-    try:
-        return int(module.run(args) or 0)
-    except InputError as exc:
-        logging.getLogger("smartbsp").error("%s", exc)
-        return EXIT_INVALID_INPUT
+    return int(module.run(args) or 0)
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ is a context manager that sends a stop when it closes. docs/protocols.md describ
 """
 import contextlib
 import logging
+import os
 import signal
 import threading
 from typing import Iterator, Optional
@@ -34,6 +35,7 @@ __all__ = [
     "Odometry",
     "SentCommand",
     "SerialBridge",
+    "check_bridge_spec",
     "make_bridge",
     "parse_bridge_spec",
     "sigterm_raises",
@@ -42,6 +44,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 SCHEMES = ("serial", "can")
+NET_DEVICES = "/sys/class/net"  # socketcan channels are network interfaces
 
 
 def parse_bridge_spec(spec: str):
@@ -71,6 +74,36 @@ def parse_bridge_spec(spec: str):
     return ("can", interface, channel)
 
 
+def check_bridge_spec(spec: str, what: Optional[str] = "--bridge") -> str:
+    """`spec` if a bridge can be built from it, else BridgeSpecError at once (an InputError): the
+    scheme and form (`parse_bridge_spec`), a CAN interface python-can knows, and for socketcan a
+    network interface that exists. A serial device that is missing is not refused: the bridge
+    waits for it (a USB adapter plugged in late). `smartbsp.validate.argtype(check_bridge_spec)`
+    is its argparse type."""
+    try:
+        parsed = parse_bridge_spec(spec)
+    except BridgeSpecError as exc:
+        raise BridgeSpecError(f"{what}: {exc}" if what else str(exc)) from None
+    if parsed[0] == "can":
+        interface, channel = parsed[1], parsed[2]
+        problem = None
+        try:
+            from can.interfaces import VALID_INTERFACES
+        except ImportError:
+            problem = "CAN bridges need python-can (pip install smartbsp[deploy])"
+        else:
+            if interface not in VALID_INTERFACES:
+                problem = "unknown python-can interface {!r} (known: {})".format(
+                    interface, ", ".join(sorted(VALID_INTERFACES)))
+            elif interface == "socketcan" and os.path.isdir(NET_DEVICES) and \
+                    not os.path.exists(os.path.join(NET_DEVICES, channel)):
+                problem = f"no network interface {channel!r} (ip link show; bring it up with ip link set {channel} up)"
+        if problem:
+            raise BridgeSpecError(f"{what}: bridge spec {spec!r}: {problem}" if what
+                                  else f"bridge spec {spec!r}: {problem}")
+    return spec
+
+
 def make_bridge(
     spec: str,
     vehicle: Optional[VehicleParams] = None,
@@ -79,7 +112,7 @@ def make_bridge(
 ) -> MotorBridge:
     """A bridge (not yet open: use ``with make_bridge(spec) as bridge:``) for ``spec``
     (see :func:`parse_bridge_spec`). ``bitrate`` is the CAN bit rate where the interface sets it."""
-    parsed = parse_bridge_spec(spec)
+    parsed = parse_bridge_spec(check_bridge_spec(spec, None))
     if parsed[0] == "serial":
         return SerialBridge(parsed[1], vehicle=vehicle, params=params)
     from .can_bridge import CanBridge  # python-can and cantools only when asked for

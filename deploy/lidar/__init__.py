@@ -19,8 +19,10 @@ __all__ = [
     "LidarTimeoutError",
     "RPLidar", "RPLidarParams", "Sample", "SampleDecoder", "ScanAssembler", "ScanSource",
     "UdpScanSender", "UdpScanSource", "decode_scan_datagram", "encode_scan_datagram", "make_scan",
-    "make_scan_source", "to_body_angle",
+    "check_scan_spec", "make_scan_source", "parse_scan_spec", "to_body_angle",
 ]
+
+from typing import Optional  # noqa: E402
 
 from smartbsp.errors import InputError  # noqa: E402
 
@@ -29,17 +31,36 @@ class LidarSpecError(LidarError, InputError):
     """A scan-source spec naming no known source."""
 
 
-def make_scan_source(spec: str, params=None) -> ScanSource:
-    """``rplidar:///dev/ttyUSB0``, ``rplidar:socket://127.0.0.1:PORT`` (any pyserial URL after
-    ``rplidar:``) or ``udp://127.0.0.1:PORT``. Not yet open: use it in a ``with`` block."""
+SPEC_FORMS = "rplidar:///dev/ttyUSB0, rplidar:socket://HOST:PORT or udp://127.0.0.1:PORT"
+
+
+def parse_scan_spec(spec: str, what: Optional[str] = "--lidar"):
+    """``("rplidar", url)`` or ``("udp", host, port)`` from a scan-source spec; LidarSpecError (an
+    InputError) at once for anything else, a UDP port outside 1-65535 included.
+    `smartbsp.validate.argtype(check_scan_spec)` is the argparse type."""
+    prefix = f"{what}: " if what else ""
     if spec.startswith("rplidar:"):
         rest = spec[len("rplidar:"):]
         url = rest[2:] if rest.startswith("///") else rest
         if url:
-            return RPLidar(url, params)
+            return ("rplidar", url)
     elif spec.startswith("udp://"):
         host, sep, port = spec[len("udp://"):].rpartition(":")
         if sep and port.isdigit():
-            return UdpScanSource(int(port), host or "127.0.0.1")
-    raise LidarSpecError(
-        f"scan source {spec!r}: expected rplidar:///dev/ttyUSB0, rplidar:socket://HOST:PORT or udp://127.0.0.1:PORT")
+            if not 1 <= int(port) <= 65535:
+                raise LidarSpecError(f"{prefix}scan source {spec!r}: UDP port must be in 1-65535, got {port}")
+            return ("udp", host or "127.0.0.1", int(port))
+    raise LidarSpecError(f"{prefix}scan source {spec!r}: expected {SPEC_FORMS}")
+
+
+def check_scan_spec(spec: str, what: Optional[str] = "--lidar") -> str:
+    parse_scan_spec(spec, what)
+    return spec
+
+
+def make_scan_source(spec: str, params=None) -> ScanSource:
+    """A scan source for a spec (`parse_scan_spec`). Not yet open: use it in a ``with`` block."""
+    parsed = parse_scan_spec(spec, None)
+    if parsed[0] == "rplidar":
+        return RPLidar(parsed[1], params)
+    return UdpScanSource(parsed[2], parsed[1])
