@@ -30,14 +30,18 @@ WORLD is a world file (.json/.yaml), a generator spec NAME:SEED, or a map_server
 --start X Y YAW --goal X Y. See docs/twin.md, "Hardware in the loop".
 """
 import logging
-import os
 
 log = logging.getLogger("smartbsp.hil")
 
 
 def add_arguments(parser) -> None:
+    """Every value is checked here, as the arguments are parsed: a bad one exits with status 2
+    before the twin starts or any port opens."""
     from deploy.runlog import add_log_arguments
     from deploy.stack import PLANNERS, TRACKERS
+    from smartbsp import validate as v
+    from smartbsp.vehicle import JETRACER
+    from twin.cmd_twin import add_map_world_arguments
     from twin.hil import BRIDGES, HilConfig
 
     d = HilConfig()
@@ -49,29 +53,28 @@ def add_arguments(parser) -> None:
     parser.add_argument("--planner", choices=PLANNERS, default="smartbsp", help="default smartbsp")
     parser.add_argument("--tracker", choices=TRACKERS, default=d.tracker,
                         help=f"path tracker (default {d.tracker}, as `smartbsp drive`)")
-    parser.add_argument("--speed", type=float, default=d.speed_mps, help=f"cruise speed, m/s (default {d.speed_mps})")
-    parser.add_argument("--max-time", type=float, help="cap on wall-clock seconds (below the world's time limit)")
-    parser.add_argument("--stuck-time", type=float, default=d.stuck_time_s,
+    parser.add_argument("--speed", type=v.real(0.0, JETRACER.max_speed_mps, lo_open=True), default=d.speed_mps,
+                        help=f"cruise speed, m/s, in (0, {JETRACER.max_speed_mps:g}] (default {d.speed_mps})")
+    parser.add_argument("--max-time", type=v.POSITIVE, help="cap on wall-clock seconds (below the world's time limit)")
+    parser.add_argument("--stuck-time", type=v.POSITIVE, default=d.stuck_time_s,
                         help="seconds without 0.05 m of progress that end a run as stuck (default 10)")
-    parser.add_argument("--seed", type=int, default=0, help="LiDAR noise seed (default 0)")
-    parser.add_argument("--out", metavar="DIR", help="output folder (default runs/hil/<world name>)")
-    parser.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "YAW"), help="start pose, map worlds")
-    parser.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="goal, map worlds")
-    parser.add_argument("--goal-tolerance", type=float, default=0.5, help="map worlds: goal tolerance (m)")
-    parser.add_argument("--time-limit", type=float, default=120.0, help="map worlds: time limit (s)")
+    parser.add_argument("--seed", type=v.SEED, default=0, help="LiDAR noise seed (default 0)")
+    parser.add_argument("--out", metavar="DIR", type=v.OUT_DIR,
+                        help="output folder (default runs/hil/<world name>, made a safe folder name)")
+    add_map_world_arguments(parser)
     add_log_arguments(parser)
 
 
 def run(args) -> int:
     from deploy.bridge import sigterm_raises
     from deploy.runlog import log_path_for
-    from twin.cmd_twin import resolve_world, summary_line
+    from twin.cmd_twin import output_folder, resolve_world, summary_line
     from twin.hil import HilConfig, HilError, hil_run, write_hil
 
     world, source = resolve_world(args.world, args.start, args.goal, args.goal_tolerance, args.time_limit)
     config = HilConfig(bridge=args.bridge, tracker=args.tracker, speed_mps=args.speed, max_time_s=args.max_time,
                        stuck_time_s=args.stuck_time)
-    out = args.out or os.path.join("runs", "hil", world.name)
+    out = output_folder(args.out, world, "hil")
     try:
         with sigterm_raises():
             result = hil_run(world, args.models, args.planner, config, seed=args.seed, world_file=source,

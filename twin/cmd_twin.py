@@ -9,8 +9,9 @@ WORLD is a world file (.json/.yaml), a generator spec NAME:SEED (e.g. scenario1:
 map_server YAML with --start X Y YAW --goal X Y. `run` writes OUT/result.json, OUT/path.png and
 the run's MCAP log OUT/run.mcap (docs/logs.md; OUT defaults to runs/<world name>) and exits 0
 when the goal was reached, 1 when not, 2 on bad input. `sweep` writes OUT/<planner>/<world>/result.json
-and path.png per run as it finishes (re-running skips finished runs), then OUT/summary.json and
-OUT/summary.md. See docs/twin.md.
+and path.png per run as it finishes (re-running into the same OUT skips finished runs, if
+OUT/sweep.json shows they were made with the same options; else the sweep is refused), then
+OUT/summary.json and OUT/summary.md. See docs/twin.md.
 """
 import json
 import logging
@@ -24,6 +25,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from deploy.runlog import add_log_arguments, log_path_for
 from deploy.stack import PLANNERS, TRACKERS
+from smartbsp import validate as v
 from smartbsp.errors import InputError
 from smartbsp.files import write_json_atomic, write_text_atomic
 from twin.closed_loop import ClosedLoopConfig, RunResult, run_closed_loop
@@ -31,7 +33,9 @@ from twin.world import World
 
 log = logging.getLogger("smartbsp.twin")
 
-_SPEC = re.compile(r"^([a-z_0-9]+):(-?\d+)$")
+_SPEC = re.compile(r"^([a-z_0-9]+):(-?\d+)$")  # NAME:SEED (a negative seed is matched, to be refused by name)
+SWEEP_CONFIG = "sweep.json"
+SWEEP_FORMAT = "smartbsp.sweep/1"
 
 
 def add_arguments(parser) -> None:
@@ -40,21 +44,32 @@ def add_arguments(parser) -> None:
     run_p = sub.add_parser("run", help="drive one world; writes result.json and path.png")
     run_p.add_argument("world", metavar="WORLD", help="world file, NAME:SEED generator spec, or map_server YAML")
     _common(run_p)
-    run_p.add_argument("--seed", type=int, default=0, help="LiDAR noise seed (default 0)")
+    run_p.add_argument("--seed", type=v.SEED, default=0, help="LiDAR noise seed (default 0)")
     run_p.add_argument("--gui", action="store_true", help="open the PyBullet window (paced at real time)")
-    run_p.add_argument("--out", metavar="DIR", help="output folder (default runs/<world name>)")
-    run_p.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "YAW"), help="start pose, map worlds")
-    run_p.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="goal, map worlds")
-    run_p.add_argument("--goal-tolerance", type=float, default=0.5, help="map worlds: goal tolerance (m)")
-    run_p.add_argument("--time-limit", type=float, default=120.0, help="map worlds: time limit (s)")
+    run_p.add_argument("--out", metavar="DIR", type=v.OUT_DIR,
+                       help="output folder (default runs/<world name>, the name made a safe folder name)")
+    add_map_world_arguments(run_p)
     add_log_arguments(run_p)
     sweep_p = sub.add_parser("sweep", help="many seeded worlds in parallel, summary table per planner")
     sweep_p.add_argument("--generator", required=True, help="scenario1 | scenario2 | car_test1 | car_test2")
-    sweep_p.add_argument("--worlds", type=int, default=100, help="number of worlds (default 100)")
-    sweep_p.add_argument("--seed", type=int, default=1000, help="first world seed (world i: seed + i)")
-    sweep_p.add_argument("--jobs", type=int, default=1, help="parallel processes (default 1)")
-    sweep_p.add_argument("--out", metavar="DIR", default=os.path.join("runs", "sweep"), help="output folder")
+    sweep_p.add_argument("--worlds", type=v.integer(1, MAX_SWEEP_WORLDS), default=100,
+                         help="number of worlds (default 100)")
+    sweep_p.add_argument("--seed", type=v.SEED, default=1000, help="first world seed (world i: seed + i)")
+    sweep_p.add_argument("--jobs", type=v.integer(1, 256), default=1, help="parallel processes (default 1)")
+    sweep_p.add_argument("--out", metavar="DIR", type=v.OUT_DIR, default=os.path.join("runs", "sweep"),
+                         help="output folder (default runs/sweep)")
     _common(sweep_p, multi_planner=True)
+
+
+MAX_SWEEP_WORLDS = 100_000
+
+
+def add_map_world_arguments(p) -> None:
+    """--start, --goal, --goal-tolerance, --time-limit: a map_server world's, checked as parsed."""
+    p.add_argument("--start", type=v.COORDINATE, nargs=3, metavar=("X", "Y", "YAW"), help="start pose, map worlds")
+    p.add_argument("--goal", type=v.COORDINATE, nargs=2, metavar=("X", "Y"), help="goal, map worlds")
+    p.add_argument("--goal-tolerance", type=v.POSITIVE, default=0.5, help="map worlds: goal tolerance, > 0 m")
+    p.add_argument("--time-limit", type=v.POSITIVE, default=120.0, help="map worlds: time limit, > 0 s")
 
 
 def _common(p, multi_planner: bool = False) -> None:
@@ -69,8 +84,8 @@ def _common(p, multi_planner: bool = False) -> None:
     p.add_argument("--tracker", choices=TRACKERS, default=None,
                    help="path tracker (default: the vehicle's, as on the car: pure_pursuit for the JetRacer, "
                         "pid for the differential-drive robot)")
-    p.add_argument("--max-time", type=float, help="cap on simulated seconds (below the world's time limit)")
-    p.add_argument("--stuck-time", type=float, default=ClosedLoopConfig().stuck_time_s,
+    p.add_argument("--max-time", type=v.POSITIVE, help="cap on simulated seconds (below the world's time limit)")
+    p.add_argument("--stuck-time", type=v.POSITIVE, default=ClosedLoopConfig().stuck_time_s,
                    help="seconds without 0.05 m of progress that end a run as stuck (default 10)")
 
 
@@ -98,7 +113,7 @@ def resolve_world(spec: str, start: Optional[Sequence[float]] = None, goal: Opti
         if m.group(1) not in GENERATORS:
             raise InputError("{}: unknown generator {!r} (expected {})".format(spec, m.group(1),
                                                                               " | ".join(GENERATORS)))
-        return generate(m.group(1), int(m.group(2))), None
+        return generate(m.group(1), v.check_seed(int(m.group(2)), f"{spec}: seed")), None
     if spec.lower().endswith((".yaml", ".yml")) and _is_map_yaml(spec):
         if start is None or goal is None:
             raise InputError(f"{spec}: a map_server map needs --start X Y YAW and --goal X Y")
@@ -109,27 +124,31 @@ def resolve_world(spec: str, start: Optional[Sequence[float]] = None, goal: Opti
 
 
 def _is_map_yaml(path: str) -> bool:
-    try:
-        import yaml
+    from twin.world import parse_yaml, read_text_file
 
-        with open(path, encoding="utf-8") as fh:
-            data = yaml.safe_load(fh)
-    except Exception:  # noqa: BLE001 - load_world reports the problem properly
+    try:
+        data = parse_yaml(read_text_file(path), path)
+    except InputError:  # load_world reports the problem properly
         return False
     return isinstance(data, dict) and "image" in data and "resolution" in data
 
 
 def _config(args) -> ClosedLoopConfig:
+    """The run configuration of --stuck-time and --max-time (checked by their argparse types)."""
     cfg = ClosedLoopConfig()
     if args.stuck_time is not None:
-        if args.stuck_time <= 0:
-            raise InputError(f"--stuck-time must be > 0, got {args.stuck_time}")
         cfg = replace(cfg, stuck_time_s=args.stuck_time)
     if args.max_time is not None:
-        if args.max_time <= 0:
-            raise InputError(f"--max-time must be > 0, got {args.max_time}")
         cfg = replace(cfg, max_sim_time_s=args.max_time)
     return cfg
+
+
+def output_folder(out: Optional[str], world: World, *parents: str) -> str:
+    """--out, or runs/<parents>/<the world's name as a safe folder name>: a world file never picks a
+    folder outside runs/. Checked for writability now, before the run."""
+    if out is None:
+        out = os.path.join("runs", *parents, v.safe_name(world.name))
+    return v.check_out_dir(out, "output folder")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -138,14 +157,18 @@ def _config(args) -> ClosedLoopConfig:
 
 def write_run(result: RunResult, out_dir: str, extra: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
     """result.json (`result.to_json()`, then the keys of `extra`) and path.png in `out_dir`, both
-    written atomically; returns the JSON dict."""
+    written atomically; returns the JSON dict. result.json comes first, so that a picture that
+    fails (logged) never loses the run."""
     from twin.plot import plot_run
 
     os.makedirs(out_dir, exist_ok=True)
     data = result.to_json()
     data.update(extra or {})
-    plot_run(result, os.path.join(out_dir, "path.png"))
-    write_json_atomic(os.path.join(out_dir, "result.json"), data)  # last: its presence means "finished"
+    write_json_atomic(os.path.join(out_dir, "result.json"), data)
+    try:
+        plot_run(result, os.path.join(out_dir, "path.png"))
+    except Exception as exc:  # noqa: BLE001 - the result is written; the picture is a convenience
+        log.error("%s: path.png not written (%s: %s); result.json is", out_dir, type(exc).__name__, exc)
     return data
 
 
@@ -163,7 +186,7 @@ def _run_one(args) -> int:
         # PyBullet's GUI would print "cannot connect to X server" and end the process itself
         raise InputError("--gui needs a display (DISPLAY is not set); run headless without --gui")
     world, source = resolve_world(args.world, args.start, args.goal, args.goal_tolerance, args.time_limit)
-    out = args.out or os.path.join("runs", world.name)
+    out = output_folder(args.out, world)
     result = run_closed_loop(world, args.planner, args.models, args.vehicle, args.tracker, args.seed, args.gui,
                              _config(args), world_file=source, log_path=log_path_for(args, out))
     data = write_run(result, out)
@@ -216,8 +239,9 @@ def _sweep(args) -> int:
 
     if args.generator not in GENERATORS:
         raise InputError("--generator: expected {}, got {!r}".format(" | ".join(GENERATORS), args.generator))
-    if args.worlds < 1 or args.jobs < 1:
-        raise InputError("--worlds and --jobs must be >= 1")
+    if args.seed + args.worlds - 1 > v.MAX_SEED:
+        raise InputError(f"--seed + --worlds: the last world's seed {args.seed + args.worlds - 1} is above "
+                         f"{v.MAX_SEED}")
     planners = list(dict.fromkeys(args.planner or ["smartbsp"]))
     cfg = _config(args)
     models = args.models
@@ -228,6 +252,7 @@ def _sweep(args) -> int:
 
         actors = load_actors_once(args.models, planner_spec(generate(args.generator, args.seed)))
         models = args.models if args.models is not None else models_label(actors.folder)
+    check_sweep_config(args.out, sweep_config(args))  # last of the checks: it writes OUT/sweep.json
     names = [f"{args.generator}_seed{args.seed + i}" for i in range(args.worlds)]
     results: Dict[str, Dict[str, Dict[str, Any]]] = {}
     t0 = time.perf_counter()
@@ -269,6 +294,46 @@ def _sweep(args) -> int:
     for line in md.splitlines():
         log.info("%s", line)
     return 0
+
+
+# the options a sweep's runs depend on (not --worlds, --jobs or --planner: more worlds, more
+# processes or another planner's folder leave each finished run valid)
+_SWEEP_OPTIONS = {"generator": "--generator", "seed": "--seed", "models": "--models", "vehicle": "--vehicle",
+                  "tracker": "--tracker", "max_time": "--max-time", "stuck_time": "--stuck-time"}
+
+
+def sweep_config(args) -> Dict[str, Any]:
+    models = None if args.models is None else os.path.abspath(args.models)
+    return {"generator": args.generator, "seed": args.seed, "models": models, "vehicle": args.vehicle,
+            "tracker": args.tracker, "max_time": args.max_time, "stuck_time": args.stuck_time}
+
+
+def check_sweep_config(out: str, config: Dict[str, Any]) -> None:
+    """Resume only a sweep made with the same options: OUT/sweep.json holds them (written here for a
+    new sweep). Refused, naming the first option that differs, when they differ, and for a folder
+    that has runs but no sweep.json (made before it was kept)."""
+    path = os.path.join(out, SWEEP_CONFIG)
+    stored = _read_result(path)
+    if stored is None:
+        if os.path.exists(path) or any(os.path.isfile(os.path.join(out, p, n, "result.json"))
+                                       for p in PLANNERS if os.path.isdir(os.path.join(out, p))
+                                       for n in os.listdir(os.path.join(out, p))):
+            raise InputError(f"{out}: holds sweep runs but no readable {SWEEP_CONFIG} with the options they were "
+                             "made with; use another --out")
+        write_json_atomic(path, {"format": SWEEP_FORMAT, "config": config})
+        return
+    old = stored.get("config") if isinstance(stored, dict) and stored.get("format") == SWEEP_FORMAT else None
+    if not isinstance(old, dict):
+        raise InputError(f"{path}: not a {SWEEP_FORMAT} file; use another --out")
+    for key, option in _SWEEP_OPTIONS.items():
+        if old.get(key) != config[key]:
+            raise InputError(f"{out}: its runs were made with {option} {_option_text(old.get(key))}, this sweep "
+                             f"asks for {option} {_option_text(config[key])}; use another --out, or the same "
+                             f"options to resume")
+
+
+def _option_text(value) -> str:
+    return "(not given)" if value is None else str(value)
 
 
 def _mean(xs: List[float]) -> Optional[float]:

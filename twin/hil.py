@@ -659,7 +659,7 @@ def _result(world, world_file, planner, models, config, seed, hw: TwinHardware, 
 
 
 def write_hil(result: HilResult, out_dir: str) -> Dict[str, Any]:
-    """result.json and path.png in `out_dir` (atomically, result.json last); returns the JSON dict."""
+    """result.json and path.png in `out_dir` (atomically, result.json first); returns the JSON dict."""
     from twin.cmd_twin import write_run
 
     return write_run(result.run, out_dir, extra=result.extras)

@@ -22,10 +22,19 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 import numpy as np
 
 from smartbsp.errors import InputError
+from smartbsp.validate import MAX_COORDINATE_M
 
 log = logging.getLogger(__name__)
 
 VEHICLES = ("jetracer", "diffdrive")
+# Limits (docs/worlds.md, "Limits"): a file beyond them is refused at load, naming the field, so
+# that loading, checking and running a world stay bounded in time and memory.
+MAX_FILE_BYTES = 8 << 20  # a world file or map YAML
+MAX_OBSTACLES = 2000
+MAX_POLYGON_POINTS = 1000  # the simple-polygon check is quadratic in the points
+MAX_TIME_LIMIT_S = 86400.0
+MAX_MAP_SIDE = 4000  # pixels per side of a map_server image
+MAX_MAP_BOXES = 20000  # boxes after merging a map's occupied cells
 Point = Tuple[float, float]
 
 
@@ -139,15 +148,22 @@ class _Fields:
     def fail(self, field: str, problem: str):
         raise WorldError(self.source, field, problem)
 
-    def number(self, value: Any, field: str) -> float:
+    def number(self, value: Any, field: str, limit: float = MAX_COORDINATE_M) -> float:
+        """A finite number with |value| <= `limit` (default: the coordinate limit)."""
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             self.fail(field, f"expected a number, got {_describe(value)}")
-        if not math.isfinite(value):
+        try:
+            x = float(value)
+        except OverflowError:
+            x = math.inf
+        if not math.isfinite(x):
             self.fail(field, f"expected a finite number, got {value!r}")
-        return float(value)
+        if abs(x) > limit:
+            self.fail(field, f"must be within +-{limit:g}, got {value!r}")
+        return x
 
-    def positive(self, value: Any, field: str) -> float:
-        x = self.number(value, field)
+    def positive(self, value: Any, field: str, limit: float = MAX_COORDINATE_M) -> float:
+        x = self.number(value, field, limit)
         if x <= 0.0:
             self.fail(field, f"must be > 0, got {value!r}")
         return x
@@ -192,10 +208,12 @@ def world_from_dict(data: Any, source: str = "<world>") -> World:
     start = f.vector(f.require(d, "start"), "start", 3)
     goal = f.vector(f.require(d, "goal"), "goal", 2)
     tol = f.positive(d.get("goal_tolerance", 0.5), "goal_tolerance")
-    limit = f.positive(d.get("time_limit", 120.0), "time_limit")
+    limit = f.positive(d.get("time_limit", 120.0), "time_limit", MAX_TIME_LIMIT_S)
     raw_obs = d.get("obstacles", [])
     if not isinstance(raw_obs, list):
         f.fail("obstacles", f"expected a list, got {_describe(raw_obs)}")
+    if len(raw_obs) > MAX_OBSTACLES:
+        f.fail("obstacles", f"{len(raw_obs)} obstacles; at most {MAX_OBSTACLES} (docs/worlds.md, Limits)")
     obstacles = tuple(_obstacle(f, o, f"obstacles[{i}]") for i, o in enumerate(raw_obs))
     sensor = None
     if d.get("sensor") is not None:
@@ -210,8 +228,25 @@ def world_from_dict(data: Any, source: str = "<world>") -> World:
     vehicle = d.get("vehicle")
     if vehicle is not None and vehicle not in VEHICLES:
         f.fail("vehicle", "expected one of {}, got {}".format("|".join(VEHICLES), _describe(vehicle)))
-    return World(name=name, start=start, goal=goal, goal_tolerance=tol, time_limit=limit,
-                 obstacles=obstacles, sensor=sensor, vehicle=vehicle)
+    world = World(name=name, start=start, goal=goal, goal_tolerance=tol, time_limit=limit,
+                  obstacles=obstacles, sensor=sensor, vehicle=vehicle)
+    check_start_and_goal(world, source)
+    return world
+
+
+def check_start_and_goal(world: World, source: str, what: str = "obstacles[{}]") -> None:
+    """Refuse a world whose start or goal point lies inside an obstacle (it could only end in a
+    collision at 0 s, or run to its time limit), naming the obstacle (`what`, formatted with its
+    index)."""
+    for field, point in (("start", world.start[:2]), ("goal", world.goal)):
+        for i, o in enumerate(world.obstacles):
+            if isinstance(o, Circle):
+                inside = math.hypot(point[0] - o.center[0], point[1] - o.center[1]) <= o.radius
+            else:
+                inside = bool(points_in_polygon(np.asarray([point]), o.outline())[0])
+            if inside:
+                kind = type(o).__name__.lower()
+                raise WorldError(source, field, f"[{point[0]:g}, {point[1]:g}] is inside {what.format(i)} ({kind})")
 
 
 def _obstacle(f: _Fields, raw: Any, field: str) -> Obstacle:
@@ -233,6 +268,8 @@ def _obstacle(f: _Fields, raw: Any, field: str) -> Obstacle:
             f.fail(field + ".points", f"expected a list of [x, y], got {_describe(pts)}")
         if len(pts) < 3:
             f.fail(field + ".points", f"a polygon needs at least 3 points, got {len(pts)}")
+        if len(pts) > MAX_POLYGON_POINTS:
+            f.fail(field + ".points", f"{len(pts)} points; at most {MAX_POLYGON_POINTS} (docs/worlds.md, Limits)")
         points = tuple(f.vector(p, f"{field}.points[{i}]", 2) for i, p in enumerate(pts))
         arr = np.asarray(points)
         if abs(signed_area(arr)) < 1e-9:
@@ -244,29 +281,59 @@ def _obstacle(f: _Fields, raw: Any, field: str) -> Obstacle:
     raise AssertionError("unreachable")
 
 
+def read_text_file(source: str, limit: int = MAX_FILE_BYTES) -> str:
+    """A text file a user gave: WorldError naming it if it cannot be read, is not a regular file,
+    is larger than `limit` bytes, or is not UTF-8 text (binary)."""
+    try:
+        if not os.path.isfile(source):
+            problem = "cannot read: " + ("not a regular file" if os.path.exists(source) else "no such file")
+            raise WorldError(source, "(file)", problem)
+        size = os.path.getsize(source)
+        if size > limit:
+            raise WorldError(source, "(file)", f"{size} bytes; at most {limit} (docs/worlds.md, Limits)")
+        with open(source, "rb") as fh:
+            data = fh.read(limit + 1)
+    except OSError as exc:
+        raise WorldError(source, "(file)", f"cannot read: {exc.strerror or exc}") from None
+    if b"\0" in data:
+        raise WorldError(source, "(file)", "binary data (a NUL byte), not a text file")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise WorldError(source, "(file)", f"not UTF-8 text (byte {exc.start})") from None
+
+
+def parse_yaml(text: str, source: str) -> Any:
+    """`yaml.safe_load` with every failure (syntax, nesting too deep) as a WorldError."""
+    try:
+        import yaml
+    except ImportError as exc:  # pragma: no cover - pyyaml is in the twin extra
+        raise WorldError(source, "(file)", "YAML files need pyyaml (pip install smartbsp[twin])") from exc
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise WorldError(source, "(file)", f"invalid YAML: {exc}") from None
+    except RecursionError:
+        raise WorldError(source, "(file)", "nested too deeply") from None
+
+
 def load_world(path: Union[str, "os.PathLike[str]"]) -> World:
     """Read a world file (.json, or .yaml/.yml with the same keys)."""
     source = os.fspath(path)
-    try:
-        with open(source, encoding="utf-8") as fh:
-            text = fh.read()
-    except OSError as exc:
-        raise WorldError(source, "(file)", f"cannot read: {exc.strerror}") from exc
+    text = read_text_file(source)
     if source.lower().endswith((".yaml", ".yml")):
-        try:
-            import yaml
-        except ImportError as exc:  # pragma: no cover - pyyaml is in the twin extra
-            raise WorldError(source, "(file)", "YAML worlds need pyyaml (pip install smartbsp[twin])") from exc
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise WorldError(source, "(file)", f"invalid YAML: {exc}") from exc
+        data = parse_yaml(text, source)
     else:
         try:
             data = json.loads(text)
         except ValueError as exc:
-            raise WorldError(source, "(file)", f"invalid JSON: {exc}") from exc
-    return world_from_dict(data, source)
+            raise WorldError(source, "(file)", f"invalid JSON: {exc}") from None
+        except RecursionError:
+            raise WorldError(source, "(file)", "nested too deeply") from None
+    try:
+        return world_from_dict(data, source)
+    except RecursionError:  # a YAML alias cycle or a list nested inside a field
+        raise WorldError(source, "(file)", "nested too deeply") from None
 
 
 def save_world(world: World, path: Union[str, "os.PathLike[str]"]) -> None:
@@ -290,18 +357,11 @@ def load_map_world(yaml_path: Union[str, "os.PathLike[str]"], start: Sequence[fl
     """
     source = os.fspath(yaml_path)
     f = _Fields(source)
-    try:
-        import yaml
-    except ImportError as exc:  # pragma: no cover
-        raise WorldError(source, "(file)", "map worlds need pyyaml (pip install smartbsp[twin])") from exc
-    try:
-        with open(source, encoding="utf-8") as fh:
-            meta = yaml.safe_load(fh)
-    except OSError as exc:
-        raise WorldError(source, "(file)", f"cannot read: {exc.strerror}") from exc
-    except yaml.YAMLError as exc:
-        raise WorldError(source, "(file)", f"invalid YAML: {exc}") from exc
-    meta = f.mapping(meta, "(top level)")
+    start = f.vector(start, "start (--start)", 3)
+    goal = f.vector(goal, "goal (--goal)", 2)
+    goal_tolerance = f.positive(goal_tolerance, "goal tolerance (--goal-tolerance)")
+    time_limit = f.positive(time_limit, "time limit (--time-limit)", MAX_TIME_LIMIT_S)
+    meta = f.mapping(parse_yaml(read_text_file(source), source), "(top level)")
     image = f.require(meta, "image")
     if not isinstance(image, str):
         f.fail("image", f"expected a file name, got {_describe(image)}")
@@ -310,10 +370,16 @@ def load_map_world(yaml_path: Union[str, "os.PathLike[str]"], start: Sequence[fl
     negate = meta.get("negate", 0)
     if negate not in (0, 1, True, False):
         f.fail("negate", f"expected 0 or 1, got {_describe(negate)}")
-    occ_t = f.number(meta.get("occupied_thresh", 0.65), "occupied_thresh")
-    free_t = f.number(meta.get("free_thresh", 0.196), "free_thresh")
+    occ_t = f.number(meta.get("occupied_thresh", 0.65), "occupied_thresh", 1.0)
+    free_t = f.number(meta.get("free_thresh", 0.196), "free_thresh", 1.0)
+    if not 0.0 <= free_t <= occ_t:
+        f.fail("free_thresh", f"must be in [0, occupied_thresh {occ_t:g}], got {free_t:g}")
     image_path = image if os.path.isabs(image) else os.path.join(os.path.dirname(source), image)
     pixels = _read_gray_image(image_path, source)
+    rows, cols = pixels.shape
+    if max(rows, cols) * res > 2 * MAX_COORDINATE_M:
+        f.fail("resolution", f"{cols} x {rows} pixels of {res:g} m exceed the +-{MAX_COORDINATE_M:g} m world "
+                             "(docs/worlds.md, Limits)")
     p = pixels / 255.0 if negate else (255.0 - pixels) / 255.0
     occupied = p > occ_t
     if unknown_is_occupied:
@@ -321,17 +387,15 @@ def load_map_world(yaml_path: Union[str, "os.PathLike[str]"], start: Sequence[fl
     boxes = []
     c, s = math.cos(origin[2]), math.sin(origin[2])
     height = occupied.shape[0]
-    for r0, r1, c0, c1 in _merge_cells(occupied[::-1]):  # row 0 of the flipped grid is y = origin
+    for r0, r1, c0, c1 in _merge_cells(occupied[::-1], image_path, source):  # row 0 flipped: y = origin
         lx, ly = (c0 + c1) / 2.0 * res, (r0 + r1) / 2.0 * res
         boxes.append(Box(center=(origin[0] + c * lx - s * ly, origin[1] + s * lx + c * ly),
                          size=((c1 - c0) * res, (r1 - r0) * res), yaw=origin[2]))
     log.debug("%s: %d occupied cells of %d rows merged into %d boxes", source, int(occupied.sum()), height,
               len(boxes))
-    w = World(name=name or os.path.splitext(os.path.basename(source))[0],
-              start=tuple(float(v) for v in start), goal=tuple(float(v) for v in goal),
+    w = World(name=name or os.path.splitext(os.path.basename(source))[0], start=start, goal=goal,
               goal_tolerance=goal_tolerance, time_limit=time_limit, obstacles=tuple(boxes))
-    if len(w.start) != 3 or len(w.goal) != 2:
-        raise WorldError(source, "start/goal", "start needs x, y, yaw and goal x, y")
+    check_start_and_goal(w, source, "an occupied map cell (box {})")
     return w
 
 
@@ -352,11 +416,14 @@ def _read_gray_image(path: str, source: str) -> np.ndarray:
         raise WorldError(source, "image", "non-PGM maps need Pillow (pip install smartbsp[twin])") from exc
     try:
         img = Image.open(io.BytesIO(data))
+        _check_map_size(img.size[0], img.size[1], path, source)
         if img.mode in ("RGBA", "LA"):
             img = img.convert("LA").getchannel(0)
         return np.asarray(img.convert("L"), dtype=np.float64)
+    except WorldError:
+        raise
     except Exception as exc:  # Pillow raises many types for bad files
-        raise WorldError(source, "image", f"cannot decode {path}: {exc}") from exc
+        raise WorldError(source, "image", f"cannot decode {path}: {exc}") from None
 
 
 def _parse_pgm(data: bytes, path: str, source: str) -> np.ndarray:
@@ -377,8 +444,11 @@ def _parse_pgm(data: bytes, path: str, source: str) -> np.ndarray:
         tokens.append(data[start:pos])
     try:
         width, height, maxval = (int(t) for t in tokens)
-    except ValueError as exc:
-        raise WorldError(source, "image", f"bad PGM header in {path}") from exc
+    except ValueError:
+        raise WorldError(source, "image", f"bad PGM header in {path}: {b' '.join(tokens)!r}") from None
+    if not 1 <= maxval <= 65535:
+        raise WorldError(source, "image", f"PGM {path}: maxval must be in 1-65535, got {maxval}")
+    _check_map_size(width, height, path, source)
     if data[:2] == b"P5":
         pos += 1  # the single whitespace after maxval
         dtype = np.dtype(">u2") if maxval > 255 else np.dtype(np.uint8)
@@ -387,15 +457,30 @@ def _parse_pgm(data: bytes, path: str, source: str) -> np.ndarray:
             else None
     else:
         values = data[pos:].split()
-        arr = np.array([int(v) for v in values[: width * height]]) if len(values) >= width * height else None
+        arr = None
+        if len(values) >= width * height:
+            try:
+                arr = np.array([int(v) for v in values[: width * height]])
+            except ValueError:
+                bad = next(v for v in values[: width * height] if not v.isdigit())
+                raise WorldError(source, "image", f"PGM {path}: pixel {bad!r} is not a non-negative integer") from None
     if arr is None:
         raise WorldError(source, "image", f"PGM {path} has fewer pixels than {width}x{height}")
+    if arr.max() > maxval:
+        raise WorldError(source, "image", f"PGM {path}: pixel {int(arr.max())} above maxval {maxval}")
     return arr.reshape(height, width).astype(np.float64) * (255.0 / maxval)
 
 
-def _merge_cells(occ: np.ndarray) -> List[Tuple[int, int, int, int]]:
+def _check_map_size(width: int, height: int, path: str, source: str) -> None:
+    if not (1 <= width <= MAX_MAP_SIDE and 1 <= height <= MAX_MAP_SIDE):
+        raise WorldError(source, "image", f"{path}: {width} x {height} pixels; each side must be 1 to "
+                                          f"{MAX_MAP_SIDE} (docs/worlds.md, Limits)")
+
+
+def _merge_cells(occ: np.ndarray, path: str = "<map>", source: str = "<map>") -> List[Tuple[int, int, int, int]]:
     """Cover occupied cells by rectangles (row0, row1, col0, col1), half-open: runs per row, then
-    runs with the same columns in consecutive rows are stacked."""
+    runs with the same columns in consecutive rows are stacked. Stops with a WorldError once more
+    than MAX_MAP_BOXES are needed (a checkerboard would need one per cell)."""
     rects: List[Tuple[int, int, int, int]] = []
     open_runs: Dict[Tuple[int, int], int] = {}  # (c0, c1) -> first row
     for r in range(occ.shape[0] + 1):
@@ -409,6 +494,9 @@ def _merge_cells(occ: np.ndarray) -> List[Tuple[int, int, int, int]]:
                 rects.append((open_runs.pop(key), r, key[0], key[1]))
         for key in runs:
             open_runs.setdefault(key, r)
+        if len(rects) + len(open_runs) > MAX_MAP_BOXES:
+            raise WorldError(source, "image", f"{path}: the occupied cells need more than {MAX_MAP_BOXES} boxes "
+                                              "(docs/worlds.md, Limits)")
     return rects
 
 
