@@ -177,6 +177,10 @@ def _read_manifest(folder: Path, spec: Optional[GridSpec]) -> dict:
         raise ModelsError(f"{path}: not found (is {folder} a models folder from `smartbsp export`?)") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ModelsError(f"{path}: not valid JSON ({exc})") from None
+    except RecursionError:
+        raise ModelsError(f"{path}: not valid JSON (nested too deeply)") from None
+    except OSError as exc:  # a folder named manifest.json, no permission, ...
+        raise ModelsError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     if not isinstance(doc, dict):
         raise ModelsError(f"{path}: must hold a JSON object, found {type(doc).__name__}")
     if doc.get("format") != FORMAT:
@@ -245,6 +249,9 @@ def _read_onnx(folder: Path, entry: dict, what: str) -> Tuple[Path, bytes]:
     path = folder / rel
     if rel.is_absolute() or ".." in rel.parts:
         raise ModelsError(f"{folder / MANIFEST}: {what} path {entry['path']!r} must be a plain name inside the folder")
+    if folder.resolve() not in path.resolve().parents:
+        raise ModelsError(f"{path}: a link to {path.resolve()}, outside the models folder ({what}); "
+                          "the files must be inside it")
     try:
         data = path.read_bytes()
     except FileNotFoundError:

@@ -87,11 +87,16 @@ class GridSpec:
     @classmethod
     def from_dict(cls, grid: dict) -> "GridSpec":
         """The geometry of a manifest's or checkpoint.json's `grid` (KeyError, TypeError or ValueError
-        if it is not one; `matches` then checks its sectors and rings)."""
-        return cls(fov_deg=float(grid["fov_deg"]), range_m=float(grid["range_m"]))
+        if it is not one; `matches` then checks its sectors and rings). Values must be JSON numbers:
+        a string such as "100" is refused, not converted."""
+        values = [grid[key] for key in ("fov_deg", "range_m")]
+        if any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in values):
+            raise TypeError(f"fov_deg and range_m must be numbers, got {values[0]!r} and {values[1]!r}")
+        return cls(fov_deg=float(values[0]), range_m=float(values[1]))
 
     def matches(self, grid: dict, tol: float = 1e-9) -> bool:
-        """Whether a manifest's `grid` entry describes this geometry."""
+        """Whether a manifest's `grid` entry describes this geometry (numbers only, as `from_dict`)."""
+        GridSpec.from_dict(grid)
         return (
             abs(float(grid["fov_deg"]) - self.fov_deg) <= tol
             and abs(float(grid["range_m"]) - self.range_m) <= tol

@@ -16,10 +16,12 @@ from smartbsp.errors import InputError
 from smartbsp.files import write_bytes_atomic
 from smartbsp.grid import RINGS, SECTORS, GridSpec
 
-from .networks import Actor
+from .networks import ACTOR_VARIANTS, Actor
 
 FORMAT = "smartbsp.checkpoints/1"
 META = "checkpoint.json"
+MAX_CHANNELS = 1024  # an actor's hidden width and depth beyond which checkpoint.json is refused
+MAX_LAYERS = 64
 
 
 def sha256_of(path) -> str:
@@ -50,18 +52,41 @@ def save_actors(folder, actors, meta: dict) -> Path:
 
 
 def read_meta(folder) -> dict:
+    """checkpoint.json of `folder`, checked: InputError naming the file and the field at fault."""
     path = Path(folder) / META
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise InputError(f"{path}: not found (is {folder} a checkpoints folder from `smartbsp train`?)") from None
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: not valid JSON ({exc})") from None
+    except RecursionError:
+        raise InputError(f"{path}: not valid JSON (nested too deeply)") from None
+    except OSError as exc:  # a folder of that name, no permission, ...
+        raise InputError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: must hold a JSON object, found {type(doc).__name__}")
     if doc.get("format") != FORMAT:
         raise InputError(f"{path}: field 'format' is {doc.get('format')!r}, expected {FORMAT!r}")
     actors = doc.get("actors")
-    if not isinstance(actors, list) or sorted(a.get("target_sector") for a in actors) != list(range(SECTORS)):
+    sectors = [a.get("target_sector") if isinstance(a, dict) else None for a in actors] \
+        if isinstance(actors, list) else None
+    if sectors is None or not all(type(k) is int for k in sectors) or sorted(sectors) != list(range(SECTORS)):
         raise InputError(f"{path}: field 'actors' must list target sectors 0..{SECTORS - 1} once each")
+    for entry in actors:
+        rel = entry.get("path")
+        where = f"{path}: actors[target_sector {entry['target_sector']}]"
+        if not isinstance(rel, str) or not rel or Path(rel).is_absolute() or ".." in Path(rel).parts:
+            raise InputError(f"{where}.path must be a file name inside the folder, got {rel!r}")
+        if "sha256" in entry and not isinstance(entry["sha256"], str):
+            raise InputError(f"{where}.sha256 must be a string, got {entry['sha256']!r}")
+    if doc.get("variant", "paper") not in ACTOR_VARIANTS:
+        raise InputError(f"{path}: field 'variant' must be one of {', '.join(ACTOR_VARIANTS)}, "
+                         f"got {doc.get('variant')!r}")
+    for key, default, lo, hi in (("channels", 20, 1, MAX_CHANNELS), ("layers", 2, 2, MAX_LAYERS)):
+        value = doc.get(key, default)
+        if type(value) is not int or not lo <= value <= hi:
+            raise InputError(f"{path}: field {key!r} must be an integer in [{lo}, {hi}], got {value!r}")
     return doc
 
 
@@ -71,7 +96,7 @@ def grid_spec(meta: dict, where="checkpoint.json") -> GridSpec:
     grid = meta.get("grid") or GridSpec().to_dict()
     try:
         spec = GridSpec.from_dict(grid)
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise InputError(f"{where}: field 'grid' is not a grid geometry ({exc})") from None
     if (int(grid.get("sectors", SECTORS)), int(grid.get("rings", RINGS))) != (SECTORS, RINGS):
         raise InputError(f"{where}: grid {grid} is not {SECTORS} sectors x {RINGS} rings")
@@ -87,6 +112,9 @@ def load_actors(folder):
         path = folder / entry["path"]
         if not path.is_file():
             raise InputError(f"{path}: missing (listed in {folder / META})")
+        if folder.resolve() not in path.resolve().parents:
+            raise InputError(f"{path}: a link to {path.resolve()}, outside the checkpoints folder; "
+                             "the files must be inside it")
         if "sha256" in entry and sha256_of(path) != entry["sha256"]:
             raise InputError(f"{path}: sha256 does not match {folder / META}")
         actor = Actor(meta.get("variant", "paper"), int(meta.get("channels", 20)), int(meta.get("layers", 2)))

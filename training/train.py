@@ -185,7 +185,7 @@ def _same_config(doc, cfg: TrainConfig) -> bool:
     """Whether a stored config is `cfg` (a field added since it was written takes its default)."""
     try:
         return TrainConfig.from_dict(doc) == cfg
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, AttributeError, KeyError):
         return False
 
 
@@ -197,15 +197,21 @@ def _prepare(cfg: TrainConfig, out: Path, restart: bool) -> Optional[dict]:
         state_path.unlink(missing_ok=True)
         return None
     if state_path.is_file():
-        state = torch.load(state_path, map_location="cpu", weights_only=True)
+        try:
+            state = torch.load(state_path, map_location="cpu", weights_only=True)
+        except Exception as exc:  # noqa: BLE001 - truncated, foreign or garbage: torch raises many types
+            raise InputError(f"{state_path}: not a resumable training state ({type(exc).__name__}); "
+                             "use another --out, or --restart to discard it") from None
+        if not isinstance(state, dict) or not isinstance(state.get("config"), dict):
+            raise InputError(f"{state_path}: not a resumable training state (no config); "
+                             "use another --out, or --restart to discard it")
         if not _same_config(state["config"], cfg):
             raise InputError(f"{state_path}: an unfinished run with another config is here; "
                              "use another --out, or --restart to discard it")
         return state
     if meta_path.is_file():
-        import json
 
-        doc = json.loads(meta_path.read_text(encoding="utf-8"))
+        doc = checkpoints.read_meta(out)
         if not _same_config(doc.get("config"), cfg) or not doc.get("complete"):
             raise InputError(f"{meta_path}: another run's checkpoints are here; "
                              "use another --out, or --restart to overwrite them")
