@@ -11,11 +11,19 @@
 5. run torch and onnxruntime on the load-time check grids plus 1,000 random ones, a quick check that
    catches a wrong graph (which differs by 1e-2 or more): fail above 1e-4. `smartbsp verify` is the
    full parity check, at 1e-5;
-6. write manifest.json last, so a folder with a manifest is always complete.
+6. write manifest.json last, so a folder with a manifest is always complete;
+7. load the folder with the runtime's own checks (`deploy.actors.load_actors`).
+
+All of it happens in a temporary folder beside `out`, which replaces `out` only once verified:
+a failed export (or re-export) leaves the old folder as it was, loadable. An existing `out` is
+replaced only if it is a models folder (it has a manifest.json) or empty.
 """
 import hashlib
 import json
 import logging
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +31,7 @@ import onnx
 import torch
 
 from deploy.models_contract import FORMAT, INPUT_NAME, IR_VERSION, MANIFEST, MERGED, OPSET, OUTPUT_NAME
+from smartbsp.errors import InputError
 from smartbsp.files import write_bytes_atomic
 from smartbsp.grid import RINGS, SECTORS
 
@@ -111,14 +120,61 @@ def _quick_parity(actors, folder: Path):
     return diff, len(grids)
 
 
+def check_target(out: Path) -> None:
+    """`out` may be written: absent, an empty folder, or a models folder (with a manifest.json) that
+    the export replaces; anything else (a file, a folder of other things) is refused."""
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not (out / MANIFEST).is_file():
+        raise InputError(f"--out {out}: a folder that is not a models folder (no {MANIFEST}); "
+                         "refusing to replace it: give a new or empty folder")
+
+
 def export(checkpoints, out) -> Path:
-    """Write the models folder `out` from the checkpoints folder `checkpoints`; returns `out`."""
+    """Write the models folder `out` from the checkpoints folder `checkpoints`; returns `out`.
+    Built and verified in a temporary folder beside `out`, then swapped in."""
     checkpoints, out = Path(checkpoints), Path(out)
     actors, meta = load_actors(checkpoints)
     if not meta.get("complete", True):
         log.warning("%s: checkpoint.json says training is not complete; exporting the last checkpoint",
                     checkpoints)
     spec = grid_spec(meta, checkpoints / META)  # the geometry the actors were trained for
+    check_target(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.export-"))
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        tmp.chmod(0o777 & ~umask)  # mkdtemp's 0700 is not a models folder's mode
+        _write_models(checkpoints, actors, meta, spec, tmp)
+        from deploy.actors import load_actors as load_models
+
+        load_models(tmp, spec)  # the runtime's own checks, before anything is replaced
+        _swap_in(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def _swap_in(new: Path, out: Path) -> None:
+    """Replace `out` by the folder `new` (two renames; the old folder is put back if the second fails)."""
+    if not out.exists():
+        os.rename(new, out)
+        return
+    old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+    os.rmdir(old)
+    os.rename(out, old)
+    try:
+        os.rename(new, out)
+    except BaseException:
+        os.rename(old, out)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _write_models(checkpoints: Path, actors, meta: dict, spec, out: Path) -> None:
+    """The files of a models folder, written to `out` and checked (steps 2-6 above)."""
     entries, weights = [], []
     for k, actor in enumerate(actors):
         path = out / actor_file(k)
@@ -154,4 +210,3 @@ def export(checkpoints, out) -> Path:
         "export_check": {"max_abs_diff_torch_onnxruntime": diff, "grids": n_checked},
     }
     write_bytes_atomic(out / MANIFEST, (json.dumps(manifest, indent=2) + "\n").encode())
-    return out
