@@ -24,6 +24,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
+from smartbsp import validate as v
 from smartbsp.errors import InputError
 from smartbsp.grid import scan_to_points
 
@@ -195,16 +196,18 @@ def add_arguments(parser):
     parser.add_argument("--models", metavar="DIR", default=None,
                         help="models folder, benched for the grid it was trained for (default: the shipped "
                              "models trained for --fov-deg/--range-m)")
-    parser.add_argument("--fov-deg", type=float, default=100.0,
+    parser.add_argument("--fov-deg", type=v.FOV_DEG, default=100.0,
                         help="sensor field of view without --models (default 100)")
-    parser.add_argument("--range-m", type=float, default=3.0, help="sensor range without --models (default 3.0)")
-    parser.add_argument("--cycles", type=int, default=10000, help="timed cycles per pipeline (default 10000)")
-    parser.add_argument("--scans", type=int, default=500, help="distinct synthetic scans, used in turn (default 500)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the synthetic scans")
-    parser.add_argument("--cpu", type=int, default=None, help="pin to this CPU (one core)")
+    parser.add_argument("--range-m", type=v.POSITIVE, default=3.0, help="sensor range without --models (default 3.0)")
+    parser.add_argument("--cycles", type=v.integer(1, 10_000_000), default=10000,
+                        help="timed cycles per pipeline (default 10000)")
+    parser.add_argument("--scans", type=v.integer(1, 100_000), default=500,
+                        help="distinct synthetic scans, used in turn (default 500)")
+    parser.add_argument("--seed", type=v.SEED, default=0, help="seed of the synthetic scans")
+    parser.add_argument("--cpu", type=v.integer(0), default=None, help="pin to this CPU (one core)")
     parser.add_argument("--providers", default="CPUExecutionProvider",
                         help="onnxruntime providers, comma-separated, in priority order")
-    parser.add_argument("--json", metavar="FILE", help="write the figures here")
+    parser.add_argument("--json", metavar="FILE", type=v.OUT_FILE, help="write the figures here")
 
 
 def run(args) -> int:

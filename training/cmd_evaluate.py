@@ -15,10 +15,12 @@ Examples:
 """
 import logging
 
+from smartbsp import validate as v
 from smartbsp.errors import InputError
 from smartbsp.files import write_json_atomic
 
 log = logging.getLogger("smartbsp.evaluate")
+MAX_INFLATION_M = 10.0
 
 
 def add_arguments(parser):
@@ -28,15 +30,17 @@ def add_arguments(parser):
     which.add_argument("--checkpoints", metavar="DIR", help="PyTorch checkpoints folder from `smartbsp train`")
     parser.add_argument("--dataset", action="append", metavar="NAME",
                         help="authors, mixed or density:P; repeat for several (default: authors)")
-    parser.add_argument("--samples", type=int, default=10000, help="grids per dataset (default 10000)")
-    parser.add_argument("--seed", type=int, default=1, help="dataset seed (default 1; training uses 7)")
+    parser.add_argument("--samples", type=v.integer(1, v.MAX_SAMPLES), default=10000,
+                        help="grids per dataset (default 10000)")
+    parser.add_argument("--seed", type=v.SEED, default=1, help="dataset seed (default 1; training uses 7)")
     parser.add_argument("--cost", default="paper", choices=["paper", "authors"], help="cost preset")
-    parser.add_argument("--inflation", type=float, default=0.0, help="collision inflation, metres")
-    parser.add_argument("--fov-deg", type=float, default=None,
+    parser.add_argument("--inflation", type=v.real(0.0, MAX_INFLATION_M), default=0.0,
+                        help=f"collision inflation, metres, in [0, {MAX_INFLATION_M:g}] (default 0)")
+    parser.add_argument("--fov-deg", type=v.FOV_DEG, default=None,
                         help="grid field of view (default: the models' or checkpoints' grid, else 100)")
-    parser.add_argument("--range-m", type=float, default=None,
+    parser.add_argument("--range-m", type=v.POSITIVE, default=None,
                         help="grid range (default: the models' or checkpoints' grid, else 3.0)")
-    parser.add_argument("--json", metavar="FILE", help="write the results here")
+    parser.add_argument("--json", metavar="FILE", type=v.OUT_FILE, help="write the results here")
 
 
 def _spec(args):
@@ -84,8 +88,6 @@ def run(args) -> int:
 
     spec = _spec(args)
     paths = PathSet(spec, CostWeights.preset(args.cost), inflation=args.inflation)
-    if args.samples < 1:
-        raise InputError(f"--samples must be >= 1, got {args.samples}")
     if args.planner == "exact":
         kind, planner = "exact", exact_planner(paths)
     else:

@@ -15,7 +15,10 @@ log = logging.getLogger("smartbsp.export")
 
 def add_arguments(parser):
     parser.add_argument("checkpoints", metavar="CHECKPOINTS", help="checkpoints folder from `smartbsp train`")
-    parser.add_argument("--out", required=True, metavar="MODELS", help="models folder to write")
+    from smartbsp import validate as v
+
+    parser.add_argument("--out", required=True, metavar="MODELS", type=v.OUT_DIR,
+                        help="models folder to write (replaced only once the new one is verified)")
 
 
 def run(args) -> int:

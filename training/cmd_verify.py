@@ -17,6 +17,7 @@ import dataclasses
 import logging
 import time
 
+from smartbsp import validate as v
 from smartbsp.errors import InputError
 
 log = logging.getLogger("smartbsp.verify")
@@ -30,18 +31,21 @@ def add_arguments(parser):
     parser.add_argument("--checkpoints", required=True, metavar="DIR", help="checkpoints folder the models came from")
     parser.add_argument("--dataset", action="append", metavar="NAME",
                         help="authors, mixed or density:P; repeat for several (default: authors, mixed, density:0.2)")
-    parser.add_argument("--samples", type=int, default=10000, help="grids per dataset (default 10000)")
-    parser.add_argument("--seed", type=int, default=1, help="dataset seed (default 1)")
-    parser.add_argument("--planner-samples", type=int, default=None, metavar="N",
+    parser.add_argument("--samples", type=v.integer(0, v.MAX_SAMPLES), default=10000,
+                        help="grids per dataset (default 10000)")
+    parser.add_argument("--seed", type=v.SEED, default=1, help="dataset seed (default 1)")
+    parser.add_argument("--planner-samples", type=v.integer(0, v.MAX_SAMPLES), default=None, metavar="N",
                         help="grids per set run through the planner (default: all)")
-    parser.add_argument("--tol", type=float, default=1e-5, help="max abs difference of probs (default 1e-5)")
-    parser.add_argument("--tie-tol", type=float, default=None,
+    parser.add_argument("--tol", type=v.real(0.0, 1.0, lo_open=True), default=1e-5,
+                        help="max abs difference of probs, in (0, 1] (default 1e-5)")
+    parser.add_argument("--tie-tol", type=v.real(0.0, 1.0), default=None,
                         help="argmax differences within this probability margin on both sides are ties "
                         "(default: --tol)")
     parser.add_argument("--exhaustive", action="store_true", help="also all 2^25 binary grids (minutes)")
-    parser.add_argument("--batch", type=int, default=1 << 16, help="grids per batch for --exhaustive (default 2^16)")
-    parser.add_argument("--limit", type=int, default=None, help=argparse.SUPPRESS)  # first N binary grids (tests)
-    parser.add_argument("--json", metavar="FILE", help="write all figures and disagreements here")
+    parser.add_argument("--batch", type=v.integer(1, 1 << 22), default=1 << 16,
+                        help="grids per batch for --exhaustive (default 2^16)")
+    parser.add_argument("--limit", type=v.integer(0), default=None, help=argparse.SUPPRESS)  # first N binary grids
+    parser.add_argument("--json", metavar="FILE", type=v.OUT_FILE, help="write all figures and disagreements here")
 
 
 def _log_disagreement(d) -> None:
@@ -56,12 +60,8 @@ def run(args) -> int:
 
     from . import parity
 
-    if args.samples < 0 or (args.planner_samples is not None and args.planner_samples < 0):
-        raise InputError("--samples and --planner-samples must be >= 0")
     if args.tie_tol is None:
         args.tie_tol = args.tol
-    if args.batch < 1:
-        raise InputError(f"--batch must be >= 1, got {args.batch}")
     from deploy.actors import load_actors
 
     actors, meta = load_checkpoints(args.checkpoints)

@@ -7,6 +7,7 @@ why it differs). Every field can be overridden from `smartbsp train`, the grid g
 (`fov_deg`, `range_m`: the sensor the actors are trained for; default the paper's 100 deg / 3 m).
 """
 import dataclasses
+import math
 from dataclasses import dataclass
 
 from smartbsp.cost import COST_PRESETS
@@ -55,14 +56,14 @@ class TrainConfig:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if self.grids < self.batch_size:
             raise ValueError(f"grids ({self.grids}) must be at least batch_size ({self.batch_size})")
-        if not self.lr > 0.0:
-            raise ValueError(f"lr must be positive, got {self.lr}")
+        if not 0.0 < self.lr < math.inf:
+            raise ValueError(f"lr must be positive and finite, got {self.lr}")
         if not 0.0 < self.clip < 1.0:
             raise ValueError(f"clip must be in (0, 1), got {self.clip}")
-        if self.entropy_coef < 0.0:
-            raise ValueError(f"entropy_coef must be >= 0, got {self.entropy_coef}")
-        if self.logit_penalty < 0.0:
-            raise ValueError(f"logit_penalty must be >= 0, got {self.logit_penalty}")
+        if not 0.0 <= self.entropy_coef < math.inf:  # written so that NaN fails too
+            raise ValueError(f"entropy_coef must be >= 0 and finite, got {self.entropy_coef}")
+        if not 0.0 <= self.logit_penalty < math.inf:
+            raise ValueError(f"logit_penalty must be >= 0 and finite, got {self.logit_penalty}")
         if self.layers < 2:
             raise ValueError(f"layers must be at least 2, got {self.layers}")
         if self.lr_schedule not in LR_SCHEDULES:

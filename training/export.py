@@ -187,8 +187,8 @@ def _write_models(checkpoints: Path, actors, meta: dict, spec, out: Path) -> Non
     merged_digest = _write_model(out / MERGED, onnx_graph.merged_model(weights))
     check_file(out / MERGED, [len(actors), SECTORS, RINGS])
     diff, n_checked = _quick_parity(actors, out)
-    log.info("%s: %d actor files and %s written and checked (opset %d, IR %d); torch vs onnxruntime %.1e",
-             out, len(actors), MERGED, OPSET, IR_VERSION, diff)
+    log.info("%d actor files and %s written and checked (opset %d, IR %d); torch vs onnxruntime %.1e",
+             len(actors), MERGED, OPSET, IR_VERSION, diff)
     skip = {"format", "actors", "variant", "channels", "layers", "grid", "cost", "metrics"}
     manifest = {
         "format": FORMAT,
