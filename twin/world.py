@@ -309,8 +309,11 @@ def parse_yaml(text: str, source: str) -> Any:
         import yaml
     except ImportError as exc:  # pragma: no cover - pyyaml is in the twin extra
         raise WorldError(source, "(file)", "YAML files need pyyaml (pip install smartbsp[twin])") from exc
+    # libyaml's loader, where built: 1000x faster on hostile input, and it refuses nesting deeper
+    # than 1000 at once (the pure-Python one recurses for 12 s before its RecursionError)
+    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=loader)  # noqa: S506 - a safe loader
     except yaml.YAMLError as exc:
         raise WorldError(source, "(file)", f"invalid YAML: {exc}") from None
     except RecursionError:
