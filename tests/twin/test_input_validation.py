@@ -207,12 +207,12 @@ def test_sweep_resumes_only_with_the_same_options(tmp_path, caplog, capsys):
     result = tmp_path / "sweep" / "exact" / "car_test1_seed3" / "result.json"
     first = result.read_text()
     config = json.loads((tmp_path / "sweep" / "sweep.json").read_text())["config"]
-    assert config["tracker"] == "pid" and config["max_time"] == 0.3
+    assert config["tracker"] is None and config["max_time"] == 0.3  # None: the vehicle's default tracker
     caplog.clear()
     assert main(base) == 0  # the same options: resumed, the run skipped
     assert result.read_text() == first and "already finished" in caplog.text
     for extra, fragment in [
-            (["--tracker", "pure_pursuit"], "--tracker pid, this sweep asks for --tracker pure_pursuit"),
+            (["--tracker", "pid"], "--tracker (not given), this sweep asks for --tracker pid"),
             (["--max-time", "5"], "--max-time 0.3, this sweep asks for --max-time 5.0"),
             (["--stuck-time", "3"], "--stuck-time"),
             (["--vehicle", "diffdrive"], "--vehicle (not given)")]:
