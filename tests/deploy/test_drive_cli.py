@@ -10,6 +10,11 @@ from deploy.emulators import EmulatedJetRacerBoard, PtyLink
 from smartbsp.cli import main
 
 
+@pytest.fixture(autouse=True)
+def in_tmp(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the run log's default folder, runs/drive/<time>, lands here
+
+
 @pytest.fixture
 def board(tmp_path):
     with EmulatedJetRacerBoard(PtyLink(str(tmp_path / "ttyACM0")), watchdog_s=1.0) as b:
@@ -65,15 +70,18 @@ BAD = [
     (["--lidar", "udp://127.0.0.1:0"], "--lidar"),
     (["--lidar", "tcp://x"], "--lidar"),
     (["--planner", "smartbsp", "--models", "/nonexistent/models"], "/nonexistent/models"),
+    (["--log", "/proc/smartbsp/run.mcap"], "--log"),
+    (["--out", "/proc/smartbsp"], "--out"),
     (["--providers", "NoSuchExecutionProvider"], "NoSuchExecutionProvider"),
 ]
 
 
 @pytest.mark.parametrize("extra,fragment", BAD, ids=[" ".join(b[0]) for b in BAD])
-def test_a_bad_argument_exits_2_before_the_car_moves(board, caplog, capsys, extra, fragment):
+def test_a_bad_argument_exits_2_before_the_car_moves(board, tmp_path, caplog, capsys, extra, fragment):
     assert main(drive_args(board, *extra)) == 2
     assert_one_line_error(caplog, capsys, fragment)
     assert moving_commands(board) == []
+    assert not (tmp_path / "runs").exists()  # no run log either
 
 
 def test_a_failure_at_run_time_is_one_line_exit_1_and_the_motor_link_never_opens(board, caplog, capsys):
@@ -86,9 +94,10 @@ def test_a_failure_at_run_time_is_one_line_exit_1_and_the_motor_link_never_opens
     assert len(board.velocity_log) == 0  # the LiDAR opens first: the bridge was never opened
 
 
-def test_without_scans_the_car_is_held_stopped_until_the_time_limit(board, caplog):
+def test_without_scans_the_car_is_held_stopped_until_the_time_limit(board, tmp_path, caplog):
     caplog.set_level(logging.INFO)
-    assert main(drive_args(board, "--time-limit", "1")) == 1  # not reached
+    assert main(drive_args(board, "--time-limit", "1", "--out", str(tmp_path / "run"))) == 1  # not reached
+    assert (tmp_path / "run" / "run.mcap").is_file()
     assert len(board.velocity_log) > 10  # the bridge talked to the board all along
     assert moving_commands(board) == []
     assert "time_limit" in caplog.text
