@@ -21,19 +21,24 @@ log = logging.getLogger("smartbsp.replay")
 
 
 def add_arguments(parser) -> None:
+    from smartbsp import validate as v
+
     parser.add_argument("log", metavar="LOG", help="MCAP run log (run.mcap)")
     which = parser.add_mutually_exclusive_group()
     which.add_argument("--models", metavar="DIR", help="models folder to replay with (default: the run's own)")
     which.add_argument("--planner", choices=["exact"], help="replay with the exact planner (all 625 paths)")
     parser.add_argument("--providers", default="CPUExecutionProvider", help="onnxruntime providers, comma-separated")
-    parser.add_argument("--out", metavar="DIR", help="output folder (default: replay/ beside LOG)")
+    parser.add_argument("--out", metavar="DIR", type=v.OUT_DIR, help="output folder (default: replay/ beside LOG)")
 
 
 def run(args) -> int:
+    from smartbsp.validate import check_out_dir
+
     from .replay import replay, write_replay
 
+    out = check_out_dir(args.out or os.path.join(os.path.dirname(os.path.abspath(args.log)), "replay"),
+                        "output folder")  # before the replay, not after it
     report = replay(args.log, args.models, args.planner == "exact", [p for p in args.providers.split(",") if p])
-    out = args.out or os.path.join(os.path.dirname(os.path.abspath(args.log)), "replay")
     data = write_replay(report, out)
     log.info("replay of %s (%s%s) with %s%s: %d of %d cycles differ %s%s -> %s", args.log, data["logged_planner"],
              " " + data["logged_models"] if data["logged_models"] else "", data["planner"],

@@ -27,6 +27,7 @@ import json
 import logging
 import math
 import os
+import struct
 import time
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
@@ -431,13 +432,15 @@ def read_log(path) -> LogContents:
                                                        record.sequence, json.loads(record.data)))
                     elif isinstance(record, (DataEnd, Footer)):
                         out.complete = True
-            except McapError as exc:
+            except (McapError, struct.error) as exc:  # the reader unpacks a record cut short with struct
                 if not out.messages and not out.metadata:
                     raise InputError(f"{path}: not a readable MCAP run log ({exc})") from None
                 log.warning("%s ends early (%s): read %d messages, up to the last whole chunk", path, exc,
                             len(out.messages))
     except OSError as exc:
         raise InputError(f"{path}: cannot read the run log ({exc.strerror or exc})") from None
+    except InputError:  # an InputError is a ValueError: not to be wrapped again below
+        raise
     except (ValueError, KeyError) as exc:
         raise InputError(f"{path}: not a SmartBSP run log ({exc!r})") from None
     return out

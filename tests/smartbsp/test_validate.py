@@ -212,3 +212,21 @@ def test_end_to_end_in_a_process(argv, status, fragment):
     lines = [line for line in res.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("ERROR") and fragment in lines[0], res.stderr
     assert "Traceback" not in res.stdout + res.stderr
+
+
+@pytest.mark.parametrize("content,fragment", [
+    (b"garbage", "not a readable MCAP run log"), (bytes(range(256)) * 8, "not a readable MCAP run log"),
+    (b"\x89MCAP0\r\n\x01\x02", "not a readable MCAP run log"), (None, "cannot read the run log"),
+])
+def test_replay_of_a_file_that_is_not_a_run_log(place, caplog, capsys, content, fragment):
+    if content is None:
+        (place / "run.mcap").mkdir()
+    else:
+        (place / "run.mcap").write_bytes(content)
+    before = tree(place)
+    assert main(["replay", "run.mcap"]) == 2
+    assert_one_line_error(caplog, capsys, "run.mcap: " + fragment)
+    assert tree(place) == before
+    caplog.clear()
+    assert main(["replay", "run.mcap", "--out", "f"]) == 2
+    assert_one_line_error(caplog, capsys, "argument --out")
