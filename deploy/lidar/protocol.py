@@ -8,7 +8,7 @@ cable on the A1); :func:`to_body_angle` converts them to the REP-103 body conven
 import math
 import struct
 from dataclasses import dataclass
-from typing import List, Optional, Tuple
+from typing import List, Optional, Sequence, Tuple
 
 from smartbsp.frames import wrap_angle
 
@@ -19,15 +19,35 @@ DESCRIPTOR_LENGTH = 7
 CMD_STOP = 0x25
 CMD_RESET = 0x40
 CMD_SCAN = 0x20
+CMD_FORCE_SCAN = 0x21
 CMD_GET_INFO = 0x50
 CMD_GET_HEALTH = 0x52
+CMD_GET_SAMPLERATE = 0x59  # firmware 1.17+
+CMD_EXPRESS_SCAN = 0x82  # firmware 1.17+; payload: working mode u8, flags u16, param u16
+CMD_GET_LIDAR_CONF = 0x84  # firmware 1.24+; payload: entry type u32 [, scan mode id u16]
 
 MODE_SINGLE = 0  # one response
 MODE_MULTIPLE = 1  # a stream of responses (SCAN)
 
 TYPE_SCAN = 0x81
+TYPE_CAPSULED = 0x82  # express scan capsules
 TYPE_INFO = 0x04
 TYPE_HEALTH = 0x06
+TYPE_SAMPLE_RATE = 0x15
+TYPE_LIDAR_CONF = 0x20
+
+# GET_LIDAR_CONF entries (the answer repeats the u32 type, then the value, little-endian)
+CONF_DESIRED_ROT_FREQ = 0x01  # rpm u16, pwm u16
+CONF_SCAN_MODE_COUNT = 0x70  # u16
+CONF_SCAN_MODE_US_PER_SAMPLE = 0x71  # per mode: u32, microseconds * 256
+CONF_SCAN_MODE_MAX_DISTANCE = 0x74  # per mode: u32, metres * 256
+CONF_SCAN_MODE_ANS_TYPE = 0x75  # per mode: u8, the response type its scan streams
+CONF_SCAN_MODE_TYPICAL = 0x7C  # u16, the mode id to use by default
+CONF_SCAN_MODE_NAME = 0x7F  # per mode: NUL-terminated ASCII
+
+CAPSULE_LENGTH = 84
+CAPSULE_SAMPLES = 32
+CAPSULE_MAX_MM = 0x3FFF
 
 SAMPLE_LENGTH = 5
 HEALTH_GOOD, HEALTH_WARNING, HEALTH_ERROR = 0, 1, 2
@@ -36,6 +56,21 @@ HEALTH_GOOD, HEALTH_WARNING, HEALTH_ERROR = 0, 1, 2
 def request(cmd: int) -> bytes:
     """A request without payload: ``0xA5 <cmd>``."""
     return bytes((SYNC, cmd & 0xFF))
+
+
+def request_with_payload(cmd: int, payload: bytes) -> bytes:
+    """``0xA5 <cmd> <size> <payload> <checksum>``, checksum = XOR of every byte before it."""
+    if not 0x80 <= cmd <= 0xFF or len(payload) > 0xFF:
+        raise ValueError(f"command 0x{cmd:02X} with {len(payload)} payload bytes cannot carry a payload")
+    frame = bytes((SYNC, cmd, len(payload))) + bytes(payload)
+    return frame + bytes((xor_checksum(frame),))
+
+
+def xor_checksum(data: bytes) -> int:
+    out = 0
+    for b in data:
+        out ^= b
+    return out
 
 
 @dataclass(frozen=True)
@@ -113,6 +148,29 @@ def encode_sample(start: bool, quality: int, angle_deg: float, distance_mm: floa
         raise ValueError(f"quality {quality} not in 0..63")
     b0 = (quality << 2) | (0b01 if start else 0b10)
     return bytes((b0, ((angle_q6 & 0x7F) << 1) | 1, angle_q6 >> 7)) + struct.pack("<H", dist_q2)
+
+
+def encode_capsule(start_angle_deg: float, distances_mm: Sequence[float], new_scan: bool) -> bytes:
+    """An express scan capsule (84 bytes) of 32 samples, the first at ``start_angle_deg``.
+
+    Bytes 0-1: sync nibbles 0xA and 0x5 in the high halves, the checksum's low and high nibbles in
+    the low halves (checksum = XOR of bytes 2-83). Bytes 2-3: start angle_q6 in bits 0-14, bit 15
+    set on the first capsule of a scan. Then 16 cabins of 5 bytes: two u16 whose bits 2-15 are a
+    distance in mm (0 = no return) and bits 0-1 the high bits of that sample's 6-bit angle offset,
+    and a byte with the two offsets' low nibbles. The host spreads the 32 samples evenly from this
+    start angle to the next capsule's, so the offsets (angle correction) are 0 here.
+    """
+    if len(distances_mm) != CAPSULE_SAMPLES:
+        raise ValueError(f"a capsule holds {CAPSULE_SAMPLES} samples, not {len(distances_mm)}")
+    start_q6 = int(round(start_angle_deg * 64.0)) % (360 * 64)
+    body = bytearray(struct.pack("<H", start_q6 | (0x8000 if new_scan else 0)))
+    for i in range(0, CAPSULE_SAMPLES, 2):
+        d1, d2 = (int(round(d)) for d in distances_mm[i:i + 2])
+        if not (0 <= d1 <= CAPSULE_MAX_MM and 0 <= d2 <= CAPSULE_MAX_MM):
+            raise ValueError(f"capsule distances {d1}, {d2} mm not in 0..{CAPSULE_MAX_MM}")
+        body += struct.pack("<HHB", d1 << 2, d2 << 2, 0)
+    checksum = xor_checksum(body)
+    return bytes((0xA0 | (checksum & 0x0F), 0x50 | (checksum >> 4))) + bytes(body)
 
 
 def to_body_angle(angle_deg_cw: float, mount_yaw_rad: float = 0.0) -> float:
