@@ -23,6 +23,10 @@ def add_arguments(parser):
     parser.add_argument("--bridge", required=True, metavar="SPEC",
                         help="motor bridge: serial:///dev/ttyACM0, serial:socket://HOST:PORT, can:socketcan:can0, "
                              "can:slcan:/dev/ttyACM0, can:virtual:CH")
+    parser.add_argument("--board-calibration", metavar="FILE", default=None,
+                        help="serial bridge: this car's board parameters and steering coefficients (JSON: kp, ki, "
+                             "kd, linear_correction, servo_bias, a, b, c, d; missing keys keep the vendor driver's "
+                             "defaults), sent at every start (docs/protocols.md)")
     parser.add_argument("--lidar", required=True, metavar="SPEC",
                         help="scan source: rplidar:///dev/ttyUSB0, rplidar:socket://HOST:PORT, udp://127.0.0.1:PORT")
     parser.add_argument("--goal", required=True, nargs=2, type=float, metavar=("X", "Y"),
@@ -57,7 +61,7 @@ def run(args) -> int:
     from smartbsp.grid import GridSpec
     from smartbsp.vehicle import JETRACER
 
-    from .bridge import make_bridge, sigterm_raises
+    from .bridge import load_board_calibration, make_bridge, sigterm_raises
     from .drive import DriveConfig, describe, drive
     from .lidar import RPLidarParams, make_scan_source
     from .stack import build_planner, build_tracker, navigator_config
@@ -74,6 +78,7 @@ def run(args) -> int:
                                      reconnect_timeout_s=args.lidar_reconnect_timeout)
     except ValueError as exc:
         raise InputError(str(exc)) from None
+    calibration = load_board_calibration(args.board_calibration) if args.board_calibration else None
     planner = build_planner(args.planner, spec, JETRACER, args.models,
                             providers=[p for p in args.providers.split(",") if p])
     tracker = build_tracker(args.tracker, JETRACER, args.speed)
@@ -90,7 +95,8 @@ def run(args) -> int:
                         vehicle=JETRACER, lidar_offset_m=(mount[0], mount[1]))
     result = None
     try:
-        with sigterm_raises(), make_bridge(args.bridge, JETRACER) as bridge, scan_source as scans:
+        bridge = make_bridge(args.bridge, JETRACER, calibration=calibration)
+        with sigterm_raises(), bridge, scan_source as scans:
             result = drive(bridge, scans, planner, tracker, args.goal, config, nav, runlog=runlog)
     finally:
         if runlog is not None:

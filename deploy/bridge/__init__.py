@@ -22,9 +22,11 @@ from .base import (
     Odometry,
     SentCommand,
 )
+from .calibration import BoardCalibration, load_board_calibration
 from .serial_bridge import SerialBridge
 
 __all__ = [
+    "BoardCalibration",
     "BridgeDisconnectedError",
     "BridgeError",
     "BridgeParams",
@@ -34,6 +36,7 @@ __all__ = [
     "Odometry",
     "SentCommand",
     "SerialBridge",
+    "load_board_calibration",
     "make_bridge",
     "parse_bridge_spec",
     "sigterm_raises",
@@ -76,12 +79,16 @@ def make_bridge(
     vehicle: Optional[VehicleParams] = None,
     params: Optional[BridgeParams] = None,
     bitrate: int = 500000,
+    calibration: Optional[BoardCalibration] = None,
 ) -> MotorBridge:
     """A bridge (not yet open: use ``with make_bridge(spec) as bridge:``) for ``spec``
-    (see :func:`parse_bridge_spec`). ``bitrate`` is the CAN bit rate where the interface sets it."""
+    (see :func:`parse_bridge_spec`). ``bitrate`` is the CAN bit rate where the interface sets it;
+    ``calibration`` the serial board's parameters and coefficients (default the vendor's)."""
     parsed = parse_bridge_spec(spec)
     if parsed[0] == "serial":
-        return SerialBridge(parsed[1], vehicle=vehicle, params=params)
+        return SerialBridge(parsed[1], vehicle=vehicle, params=params, calibration=calibration)
+    if calibration is not None:
+        raise BridgeSpecError(f"bridge spec {spec!r}: a board calibration is for the serial JetRacer board only")
     from .can_bridge import CanBridge  # python-can and cantools only when asked for
 
     return CanBridge(parsed[1], parsed[2], vehicle=vehicle, params=params, bitrate=bitrate)

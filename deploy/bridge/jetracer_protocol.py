@@ -48,9 +48,10 @@ def build_frame(frame_type: int, payload: bytes) -> bytes:
 
 
 def _to_int16(value: float, scale: float, field: str) -> int:
-    if not math.isfinite(value):
-        raise ValueError(f"{field} is not finite: {value!r}")
-    raw = int(round(value * scale))
+    scaled = value * scale
+    if not math.isfinite(scaled):  # also a finite value the scaling overflows (1e307 * 1000)
+        raise ValueError(f"{field} is not finite after scaling by {scale}: {value!r}")
+    raw = int(round(scaled))
     if not _INT16_MIN <= raw <= _INT16_MAX:
         raise ValueError(
             f"{field} = {value!r} does not fit int16 after scaling by {scale} (raw {raw})"
@@ -69,11 +70,14 @@ class VelocityCommand:
 
 @dataclass(frozen=True)
 class BoardParams:
-    """Type 0x12: PID gains (raw int16), linear correction (dimensionless) and servo bias (raw)."""
+    """Type 0x12: PID gains (raw int16), linear correction (dimensionless) and servo bias (raw).
 
-    kp: int
-    ki: int
-    kd: int
+    Defaults are the published driver's (dynamic_reconfigure defaults kp=350, ki=120, kd=0,
+    servo_bias=0; launch file linear_correction=1.0)."""
+
+    kp: int = 350
+    ki: int = 120
+    kd: int = 0
     linear_correction: float = 1.0
     servo_bias: int = 0
 
@@ -146,11 +150,16 @@ def encode_params(params: BoardParams) -> bytes:
 
 def encode_coefficients(coefficients: SteeringCoefficients) -> bytes:
     """Type 0x13, 21 bytes: four little-endian IEEE-754 float32 (the board's native order)."""
-    values = (coefficients.a, coefficients.b, coefficients.c, coefficients.d)
-    for name, value in zip("abcd", values):
+    packed = b""
+    for name in "abcd":
+        value = getattr(coefficients, name)
         if not math.isfinite(value):
             raise ValueError(f"steering coefficient {name} is not finite: {value!r}")
-    return build_frame(TYPE_COEFFICIENTS, struct.pack("<4f", *values))
+        try:
+            packed += struct.pack("<f", value)
+        except (OverflowError, struct.error) as exc:  # beyond float32 (|value| > 3.4e38), or not a number
+            raise ValueError(f"steering coefficient {name} = {value!r} does not fit float32: {exc}") from exc
+    return build_frame(TYPE_COEFFICIENTS, packed)
 
 
 def encode_status(status: BoardStatus) -> bytes:

@@ -4,6 +4,7 @@ Opens any pyserial URL: a device (``/dev/ttyACM0``), ``loop://``, ``socket://127
 ``rfc2217://...``. The board's status frames become :class:`~deploy.bridge.base.Odometry`.
 """
 import collections
+import dataclasses
 import logging
 import queue
 import time
@@ -12,6 +13,7 @@ from typing import Callable, Optional
 from smartbsp.vehicle import VehicleParams
 
 from .base import BridgeDisconnectedError, BridgeParams, MotorBridge, Odometry
+from .calibration import BoardCalibration
 from .jetracer_protocol import (
     TYPE_STATUS,
     BoardParams,
@@ -64,8 +66,10 @@ class SerialBridge(MotorBridge):
     """Bridge to the JetRacer board over a serial port or pyserial URL.
 
     ``send_command(speed, steer)`` becomes a 0x11 frame (vx = speed, vy = 0, yaw rate from the
-    bicycle model), resent every 20 ms. ``set_params`` and ``set_steering_coefficients`` queue a
-    0x12 / 0x13 frame, sent by the I/O thread (and again after every reconnect).
+    bicycle model), resent every 20 ms. At every (re)connect, before any velocity frame, the
+    ``calibration`` (the car's, default the published driver's) goes out as a 0x12 parameters
+    frame then a 0x13 coefficients frame, as the vendor's driver sends them at start.
+    ``set_params`` and ``set_steering_coefficients`` change it and queue the frame now.
     """
 
     def __init__(
@@ -73,7 +77,7 @@ class SerialBridge(MotorBridge):
         url: str,
         vehicle: Optional[VehicleParams] = None,
         params: Optional[BridgeParams] = None,
-        coefficients: Optional[SteeringCoefficients] = None,
+        calibration: Optional[BoardCalibration] = None,
         clock: Callable[[], float] = time.monotonic,
     ):
         super().__init__(vehicle=vehicle, params=params, clock=clock)
@@ -86,8 +90,8 @@ class SerialBridge(MotorBridge):
         self._odom = StatusOdometry(self.params.odometry_window_s)
         self._latest_status = None  # type: Optional[BoardStatus]
         self._extra = queue.Queue()  # type: queue.Queue
-        self._coefficients = coefficients
-        self._board_params = None  # type: Optional[BoardParams]
+        self.calibration = calibration or BoardCalibration()
+        self.calibration.frames()  # ValueError naming the field now, not in the I/O thread
 
     @property
     def latest_status(self) -> Optional[BoardStatus]:
@@ -97,13 +101,13 @@ class SerialBridge(MotorBridge):
     def set_params(self, board_params: BoardParams) -> None:
         """Send PID gains, linear correction and servo bias (0x12); validated now, sent soon."""
         frame = encode_params(board_params)
-        self._board_params = board_params
+        self.calibration = dataclasses.replace(self.calibration, params=board_params)
         self._extra.put(frame)
 
     def set_steering_coefficients(self, coefficients: SteeringCoefficients) -> None:
         """Send the steering calibration (0x13); validated now, sent soon."""
         frame = encode_coefficients(coefficients)
-        self._coefficients = coefficients
+        self.calibration = dataclasses.replace(self.calibration, coefficients=coefficients)
         self._extra.put(frame)
 
     # -- backend
@@ -118,10 +122,7 @@ class SerialBridge(MotorBridge):
 
     def _on_link_up(self) -> None:
         # configuration the board may have lost with its power goes again on every (re)connect
-        if self._coefficients is not None:
-            self._write(encode_coefficients(self._coefficients))
-        if self._board_params is not None:
-            self._write(encode_params(self._board_params))
+        self._write(self.calibration.frames())
 
     def _close_link(self) -> None:
         ser, self._ser = self._ser, None

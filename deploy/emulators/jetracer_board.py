@@ -8,6 +8,12 @@ every ``status_period_s`` sends a 45-byte status frame built by a state callback
 
 ``command`` is the effective command (zero after a watchdog stop). :class:`KinematicBoardModel`
 is a ready-made callback (a unicycle integrating vx and yaw rate); the twin passes its own.
+
+It checks the host's parameters (0x12) and steering coefficients (0x13): values outside the
+published driver's ranges (kp, ki, kd 0..2000, servo_bias -500..500, linear correction > 0) or
+non-finite coefficients are refused (``config_rejects``, not applied); ``config_frames`` keeps
+every such frame as received and ``velocity_before_config`` counts velocity frames that came
+before both (the vendor's driver sends both before it drives).
 """
 import collections
 import logging
@@ -17,6 +23,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Optional
 
+from deploy.bridge.calibration import check_board_params
 from deploy.bridge.jetracer_protocol import (
     TYPE_COEFFICIENTS,
     TYPE_PARAMS,
@@ -113,6 +120,9 @@ class EmulatedJetRacerBoard(EmulatedDevice):
         self.silent = False
         self.params = None  # type: Optional[BoardParams]
         self.coefficients = None  # type: Optional[SteeringCoefficients]
+        self.config_frames = []  # type: List[bytes]  # 0x12 / 0x13 frames as received
+        self.config_rejects = 0
+        self.velocity_before_config = 0
         self.velocity_log = collections.deque(maxlen=log_size)  # type: Deque[BoardCommand]
         self.watchdog_trips = 0
         self.status_sent = 0
@@ -152,10 +162,24 @@ class EmulatedJetRacerBoard(EmulatedDevice):
                 log.debug("emulated board: commands resumed")
             self._tripped = False
             self.velocity_log.append(cmd)
-        elif frame.type == TYPE_PARAMS:
-            self.params = decode_params(frame.payload)
-        elif frame.type == TYPE_COEFFICIENTS:
-            self.coefficients = decode_coefficients(frame.payload)
+            if self.params is None or self.coefficients is None:
+                self.velocity_before_config += 1
+        elif frame.type in (TYPE_PARAMS, TYPE_COEFFICIENTS):
+            self.config_frames.append(frame.raw)
+            try:
+                if frame.type == TYPE_PARAMS:
+                    params = decode_params(frame.payload)
+                    check_board_params(params)
+                    self.params = params
+                else:
+                    coefficients = decode_coefficients(frame.payload)
+                    for name in "abcd":
+                        if not math.isfinite(getattr(coefficients, name)):
+                            raise ValueError(f"steering coefficient {name} is not finite")
+                    self.coefficients = coefficients
+            except ValueError as exc:
+                self.config_rejects += 1
+                log.warning("emulated board: refused frame %s: %s", frame.raw.hex(" "), exc)
 
     def _run(self) -> None:
         next_status = self._clock()

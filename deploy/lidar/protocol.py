@@ -140,6 +140,8 @@ class Sample:
 def encode_sample(start: bool, quality: int, angle_deg: float, distance_mm: float) -> bytes:
     """5 bytes: S and not-S in bits 0-1 and quality in bits 2-7; check bit (1) and angle_q6 bits
     0-6; angle_q6 bits 7-14; distance_q2 little-endian (1/4 mm)."""
+    if not (math.isfinite(angle_deg) and math.isfinite(distance_mm)):
+        raise ValueError(f"sample angle {angle_deg!r} deg / distance {distance_mm!r} mm not finite")
     angle_q6 = int(round(angle_deg * 64.0)) % (360 * 64)
     dist_q2 = int(round(distance_mm * 4.0))
     if not 0 <= dist_q2 <= 0xFFFF:
@@ -162,6 +164,8 @@ def encode_capsule(start_angle_deg: float, distances_mm: Sequence[float], new_sc
     """
     if len(distances_mm) != CAPSULE_SAMPLES:
         raise ValueError(f"a capsule holds {CAPSULE_SAMPLES} samples, not {len(distances_mm)}")
+    if not (math.isfinite(start_angle_deg) and all(math.isfinite(d) for d in distances_mm)):
+        raise ValueError(f"capsule start angle {start_angle_deg!r} deg or a distance is not finite")
     start_q6 = int(round(start_angle_deg * 64.0)) % (360 * 64)
     body = bytearray(struct.pack("<H", start_q6 | (0x8000 if new_scan else 0)))
     for i in range(0, CAPSULE_SAMPLES, 2):

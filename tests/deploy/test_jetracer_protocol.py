@@ -98,6 +98,18 @@ def test_vy_is_sent_as_given_and_out_of_range_names_the_field():
         encode_coefficients(SteeringCoefficients(c=float("inf")))
 
 
+@pytest.mark.parametrize("encode,field", [
+    (lambda: encode_coefficients(SteeringCoefficients(b=1e39)), "steering coefficient b"),  # beyond float32
+    (lambda: encode_coefficients(SteeringCoefficients(d=-1e39)), "steering coefficient d"),
+    (lambda: encode_params(BoardParams(linear_correction=1e307)), "linear_correction"),  # * 1000 overflows
+    (lambda: encode_velocity(1e308, 0.0, 0.0), "vx"),
+])
+def test_values_beyond_the_wire_format_raise_value_error_naming_the_field(encode, field):
+    with pytest.raises(ValueError, match=field) as info:
+        encode()
+    assert type(info.value) is ValueError  # not OverflowError
+
+
 def test_a_truncated_status_frame_does_not_hold_back_the_frames_after_it():
     """A status frame cut after its type byte, then two velocity frames, then silence: both come
     out at once, not when 45 more bytes have arrived (found by the fuzz test below)."""

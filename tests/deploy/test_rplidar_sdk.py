@@ -14,7 +14,7 @@ import serial
 from bridge_testing import wait_until
 
 from deploy.emulators import EmulatedRPLidar, LidarState, PtyLink
-from deploy.lidar.protocol import DeviceInfo, encode_capsule, request_with_payload
+from deploy.lidar.protocol import DeviceInfo, encode_capsule, encode_sample, request_with_payload
 
 A1_EXPRESS_RATE = dict(samples_per_rev=400, rev_hz=10.0)  # 4000 samples/s: 250 us a sample
 
@@ -103,6 +103,10 @@ def test_capsule_encoder_matches_the_hand_written_bytes():
     assert encode_capsule(28.8, [1000.0] * 32, new_scan=False) == CAPSULE_SECOND
     with pytest.raises(ValueError, match="16383"):
         encode_capsule(0.0, [20000.0] * 32, new_scan=False)
+    with pytest.raises(ValueError, match="not finite"):  # not OverflowError
+        encode_capsule(0.0, [float("inf")] * 32, new_scan=False)
+    with pytest.raises(ValueError, match="not finite"):
+        encode_sample(False, 10, float("inf"), 100.0)
 
 
 @pytest.mark.parametrize("mode", [1, 0])  # Express as the SDK asks for it; legacy express (mode 0)

@@ -1,6 +1,7 @@
 """The real serial bridge against the emulated JetRacer board, end to end over a pty and TCP."""
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -12,12 +13,14 @@ import serial
 from bridge_testing import drive, wait_until
 
 from deploy.bridge import (
+    BoardCalibration,
     BridgeDisconnectedError,
     BridgeError,
     BridgeParams,
     BridgeSpecError,
     BridgeTimeoutError,
     SerialBridge,
+    load_board_calibration,
     make_bridge,
     parse_bridge_spec,
 )
@@ -205,13 +208,90 @@ def test_non_finite_command_stops_and_names_the_field(board):
             bridge.send_command(0.1, float("nan"))
 
 
-def test_params_and_calibration_reach_the_board(board):
+# Written by hand from docs/protocols.md. The vendor driver's default parameters: kp 350 = 01 5E,
+# ki 120 = 00 78, kd 0, linear correction 1.0 -> 1000 = 03 E8, servo bias 0.
+# 170+85+15+18 +1+94 +0+120 +0+0 +3+232 +0+0 = 738 = 2*256 + 226 -> E2
+DEFAULT_PARAMS_FRAME = bytes.fromhex("AA 55 0F 12 01 5E 00 78 00 00 03 E8 00 00 E2")
+# kp 400 = 01 90, ki 100 = 00 64, kd 5 = 00 05, linear correction 0.95 -> 950 = 03 B6, bias -20 = FF EC.
+# 170+85+15+18 +1+144 +0+100 +0+5 +3+182 +255+236 = 1214 = 4*256 + 190 -> BE
+CAR_PARAMS_FRAME = bytes.fromhex("AA 55 0F 12 01 90 00 64 00 05 03 B6 FF EC BE")
+# a 1.0 = 3F800000, b -2.0 = C0000000, c 0.5 = 3F000000, d 1500.0 = 44BB8000, little-endian.
+# 170+85+21+19 +128+63 +192 +63 +128+187+68 = 1124 = 4*256 + 100 -> 64
+CAR_COEFF_FRAME = bytes.fromhex("AA 55 15 13 00 00 80 3F 00 00 00 C0 00 00 00 3F 00 80 BB 44 64")
+
+
+def test_start_sends_the_vendor_default_params_and_coefficients_before_driving(board):
+    with SerialBridge(board.url, params=FAST) as bridge:
+        bridge.wait_ready(3.0)
+        wait_until(lambda: len(board.velocity_log) > 0, what="a velocity frame")
+    assert board.config_frames[0] == DEFAULT_PARAMS_FRAME  # parameters first, as the vendor's driver
+    assert board.config_frames[1][:4] == bytes.fromhex("AA 55 15 13")
+    c = board.coefficients  # float32 of the published launch file's a, b, c, d
+    assert c.a == pytest.approx(-0.016073, rel=1e-7) and c.b == pytest.approx(0.176183, rel=1e-7)
+    assert c.c == pytest.approx(-23.428084, rel=1e-7) and c.d == 1500.0
+    assert board.params == BoardParams(350, 120, 0, 1.0, 0)
+    assert board.velocity_before_config == 0 and board.config_rejects == 0
+
+
+def test_a_cars_calibration_file_goes_out_at_start_and_again_after_a_reconnect(tmp_path):
+    path = tmp_path / "car.json"
+    path.write_text('{"kp": 400, "ki": 100, "kd": 5, "linear_correction": 0.95, "servo_bias": -20,'
+                    ' "a": 1.0, "b": -2.0, "c": 0.5, "d": 1500}')
+    link = PtyLink(str(tmp_path / "ttyJETRACER"))
+    with EmulatedJetRacerBoard(link) as board:
+        with make_bridge("serial:" + board.url, calibration=load_board_calibration(path), params=FAST) as bridge:
+            bridge.wait_ready(3.0)
+            assert board.config_frames == [CAR_PARAMS_FRAME, CAR_COEFF_FRAME]
+            link.unplug()
+            time.sleep(0.3)
+            link.replug()
+            wait_until(lambda: len(board.config_frames) == 4, timeout=5.0, what="calibration after the reconnect")
+            bridge.wait_ready(3.0)
+        assert board.config_frames[2:] == [CAR_PARAMS_FRAME, CAR_COEFF_FRAME]
+        assert board.params == BoardParams(400, 100, 5, 0.95, -20)
+        assert board.velocity_before_config == 0
+
+
+def test_set_params_and_coefficients_reach_the_board(board):
     coeffs = SteeringCoefficients(1.0, -2.0, 0.5, 1500.0)
-    with SerialBridge(board.url, params=FAST, coefficients=coeffs) as bridge:
-        bridge.set_params(BoardParams(350, 120, 0, 1.0, -20))
-        wait_until(lambda: board.params is not None and board.coefficients is not None, what="params")
-    assert board.params == BoardParams(350, 120, 0, 1.0, -20)
-    assert board.coefficients == coeffs
+    with SerialBridge(board.url, params=FAST) as bridge:
+        bridge.wait_ready(3.0)
+        bridge.set_params(BoardParams(400, 100, 5, 0.95, -20))
+        bridge.set_steering_coefficients(coeffs)
+        wait_until(lambda: board.config_frames[-2:] == [CAR_PARAMS_FRAME, CAR_COEFF_FRAME], what="params")
+    assert board.params == BoardParams(400, 100, 5, 0.95, -20) and board.coefficients == coeffs
+
+
+def test_the_board_refuses_params_outside_the_published_ranges(board):
+    # kp 5000 = 13 88 (above 2000): 170+85+15+18 +19+136 +0+120 +0+0 +3+232 +0+0 = 798 = 3*256 + 30 -> 1E
+    with serial.Serial(board.url, 115200, timeout=0.1) as port:
+        port.write(bytes.fromhex("AA 55 0F 12 13 88 00 78 00 00 03 E8 00 00 1E"))
+        wait_until(lambda: board.config_rejects == 1, what="the refusal")
+    assert board.params is None
+
+
+@pytest.mark.parametrize("doc,field", [
+    ('{"kp": 5000}', "kp = 5000 not in 0..2000"),
+    ('{"servo_bias": -501}', "servo_bias"),
+    ('{"kp": 1.5}', "kp must be an integer"),
+    ('{"linear_correction": 0}', "linear_correction"),
+    ('{"a": 1e39}', "steering coefficient a"),
+    ('{"d": "1500"}', "d must be a number"),
+    ('{"speed": 1}', "unknown field 'speed'"),
+    ('[1, 2]', "JSON object"),
+    ('{"kp": ', "not JSON"),
+])
+def test_bad_calibration_file_names_the_file_and_field(tmp_path, doc, field):
+    path = tmp_path / "car.json"
+    path.write_text(doc)
+    with pytest.raises(InputError, match=re.escape(field)) as info:
+        load_board_calibration(path)
+    assert str(path) in str(info.value)
+
+
+def test_calibration_is_for_the_serial_board_only():
+    with pytest.raises(BridgeSpecError, match="serial"):
+        make_bridge("can:virtual:x", calibration=BoardCalibration())
 
 
 def test_sigterm_unwinds_and_sends_a_stop():
