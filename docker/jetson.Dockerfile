@@ -12,7 +12,11 @@ ARG L4T_BASE=nvcr.io/nvidia/l4t-base:r32.7.1
 FROM ${L4T_BASE}
 
 ARG ORT_WHEEL=onnxruntime==1.10.0
+# OPENBLAS_CORETYPE: numpy 1.19.5's aarch64 wheel bundles an OpenBLAS whose CPU detection dies
+# with "Illegal instruction" on Jetson boards (numpy issue 18131); naming the core avoids the
+# detection. Set before any RUN, since the build itself imports numpy.
 ENV DEBIAN_FRONTEND=noninteractive \
+    OPENBLAS_CORETYPE=ARMV8 \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
     PATH=/opt/venv/bin:$PATH

@@ -43,3 +43,29 @@ def test_dev_image_runs_the_readme_test_command():
     assert ("CMD", '["python", "-m", "pytest"]') in ins
     readme = (ROOT / "README.md").read_text()
     assert "python -m pytest" in readme
+
+
+def test_jetson_image_and_pip_route_avoid_numpys_openblas_illegal_instruction():
+    """numpy 1.19.5's aarch64 wheel dies with "Illegal instruction" on Jetson boards unless
+    OPENBLAS_CORETYPE names the core (numpy issue 18131); 1.19.4 predates the bug."""
+    pins = dict(line.split("==") for line in (ROOT / "docker/requirements-jetson.txt").read_text().splitlines()
+                if line and not line.startswith("#"))
+    ins = instructions("docker/jetson.Dockerfile")
+    env = " ".join(a for kind, a in ins if kind == "ENV").split()
+    if pins["numpy"] != "1.19.4":
+        assert "OPENBLAS_CORETYPE=ARMV8" in env
+        first_run = next(i for i, (kind, _) in enumerate(ins) if kind == "RUN")
+        env_at = next(i for i, (kind, a) in enumerate(ins) if kind == "ENV" and "OPENBLAS_CORETYPE" in a)
+        assert env_at < first_run  # the build imports numpy too
+    nano = (ROOT / "README.md").read_text().split("## On the Jetson Nano", 1)[1].split("\n## ", 1)[0]
+    assert "export OPENBLAS_CORETYPE=ARMV8" in nano
+    assert "pip install -r docker/requirements-jetson.txt onnxruntime==1.10.0" in nano
+
+
+def test_ci_checks_every_jetson_pin_has_an_aarch64_cp38_wheel():
+    ci = (ROOT / ".ci/run").read_text().replace("\\\n", " ")
+    line = next(x for x in ci.splitlines() if "pip download" in x)
+    for flag in ("--platform manylinux2014_aarch64", "--python-version 38", "--only-binary=:all:",
+                 "-r docker/requirements-jetson.txt", "onnxruntime==1.10.0"):
+        assert flag in line
+    assert line.lstrip().startswith("if ! ") and "exit 1" in ci.split("pip download", 1)[1].split("fi", 1)[0]
