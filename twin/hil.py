@@ -420,39 +420,57 @@ class VehicleSide(threading.Thread):
 # The emulators
 
 
+def serial_board_emulator(hw: TwinHardware, link, watchdog_s: float):
+    """The twin as the JetRacer's serial board on ``link`` (not started)."""
+    from deploy.emulators import EmulatedJetRacerBoard
+
+    return EmulatedJetRacerBoard(link, hw.board_state, watchdog_s=watchdog_s)
+
+
+def can_board_emulator(hw: TwinHardware, bus, watchdog_s: float):
+    """The twin as the CAN motor controller on the python-can ``bus`` (not started)."""
+    from deploy.emulators import EmulatedCanBoard
+
+    return EmulatedCanBoard(bus, hw.can_state, watchdog_s=watchdog_s)
+
+
+def lidar_emulator(hw: TwinHardware, link, watchdog_s: float):
+    """The twin's LiDAR as an RPLIDAR A1 on ``link`` (not started): its beams, rate and mount,
+    every sample from the latest scan (live)."""
+    from deploy.emulators import EmulatedRPLidar
+
+    lp = hw.twin.lidar.params
+    return EmulatedRPLidar(link, hw.lidar_state, samples_per_rev=lp.beams, rev_hz=lp.rate_hz, watchdog_s=watchdog_s,
+                           mount_yaw_rad=lp.mount_yaw_rad, live=True)
+
+
 class _Emulators:
     """The emulated board (serial or CAN) and RPLIDAR, started, with the specs the car opens."""
 
     def __init__(self, hw: TwinHardware, config: HilConfig):
-        from deploy.emulators import EmulatedRPLidar, PtyLink
+        from deploy.emulators import PtyLink
 
         self.devices: List[Any] = []  # closed in reverse order
         self.buses: List[Any] = []
         self.board = None
         try:
             if config.bridge == "serial":
-                from deploy.emulators import EmulatedJetRacerBoard
-
-                self.board = self._add(EmulatedJetRacerBoard(PtyLink(), hw.board_state,
-                                                             watchdog_s=config.board_watchdog_s))
+                self.board = self._add(serial_board_emulator(hw, PtyLink(), config.board_watchdog_s))
                 self.bridge_spec = "serial://" + self.board.url
             else:
                 import can
 
-                from deploy.emulators import EmulatedCanBoard, SlcanTcpPeer
+                from deploy.emulators import SlcanTcpPeer
 
                 channel = f"smartbsp-hil-{id(self)}-{time.monotonic_ns()}"
                 board_bus = can.Bus(interface="virtual", channel=channel)
                 self.buses.append(board_bus)
                 peer_bus = can.Bus(interface="virtual", channel=channel)
                 self.buses.append(peer_bus)
-                self.board = self._add(EmulatedCanBoard(board_bus, hw.can_state, watchdog_s=config.board_watchdog_s))
+                self.board = self._add(can_board_emulator(hw, board_bus, config.board_watchdog_s))
                 peer = self._add(SlcanTcpPeer(peer_bus))
                 self.bridge_spec = "can:slcan:" + peer.url  # a USB-CAN adapter on the loopback
-            lp = hw.twin.lidar.params
-            self.lidar = self._add(EmulatedRPLidar(PtyLink(), hw.lidar_state, samples_per_rev=lp.beams,
-                                                   rev_hz=lp.rate_hz, watchdog_s=config.lidar_watchdog_s,
-                                                   mount_yaw_rad=lp.mount_yaw_rad, live=True))
+            self.lidar = self._add(lidar_emulator(hw, PtyLink(), config.lidar_watchdog_s))
             self.lidar_spec = "rplidar://" + self.lidar.url
         except BaseException:
             self.close()
