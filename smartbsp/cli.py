@@ -22,6 +22,7 @@ COMMANDS = {
     "bench": "deploy.cmd_bench",
     "twin": "twin.cmd_twin",
     "hil": "twin.cmd_hil",
+    "emulate": "twin.cmd_emulate",
     "drive": "deploy.cmd_drive",
     "replay": "deploy.cmd_replay",
 }
