@@ -173,8 +173,10 @@ class EmulatedRPLidar(EmulatedDevice):
             self.requests.append(cmd)
             if cmd == CMD_STOP:
                 self.scanning = False
+                self._tx.clear()  # samples not yet written go no further (a UART's FIFO is bytes long)
             elif cmd == CMD_RESET:
                 self.scanning = False
+                self._tx.clear()
                 out += RESET_BANNER
             elif cmd in (CMD_SCAN, CMD_FORCE_SCAN):
                 self._start_scan(express=False)
@@ -282,6 +284,23 @@ class EmulatedRPLidar(EmulatedDevice):
                 self._revolution(self._clock())
         return bytes(out)
 
+    def _late_requests(self, out: bytearray, head: int) -> bool:
+        """Requests that came while the samples in ``out[head:]`` were made (a thread scheduled
+        late makes a burst of them): after a STOP, or a scan started again, they are dropped (True),
+        as a real sensor stops streaming at once (Slamtec's SDK closes right after its STOP)."""
+        late = self.link.read(256, 0.0)
+        if not late:
+            return False
+        self._rx.extend(late)
+        replies = bytearray()
+        index = self._index
+        self._handle_requests(replies)
+        dropped = not self.scanning or self._index < index
+        if dropped:
+            del out[head:]
+        out += replies
+        return dropped
+
     def _run(self) -> None:
         rate = self.samples_per_rev * self.rev_hz
         last = self._clock()
@@ -310,8 +329,10 @@ class EmulatedRPLidar(EmulatedDevice):
                     elif owed >= 1.0:
                         count = int(owed)
                         owed -= count
+                        head = len(out)
                         out += self._samples(count)
-                        self.samples_sent += count
+                        if not self._late_requests(out, head):
+                            self.samples_sent += count
                 last = now
                 with self._lock:
                     if self._pending:

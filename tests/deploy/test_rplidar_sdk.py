@@ -19,9 +19,11 @@ from deploy.lidar.protocol import DeviceInfo, encode_capsule, encode_sample, req
 A1_EXPRESS_RATE = dict(samples_per_rev=400, rev_hz=10.0)  # 4000 samples/s: 250 us a sample
 
 
+RING_ANGLES = np.linspace(-np.pi, np.pi, 400, endpoint=False)
+
+
 def _ring(now, range_m=1.0):
-    angles = np.linspace(-np.pi, np.pi, 400, endpoint=False)
-    return LidarState(angles, np.full(400, range_m), stamp=now)
+    return LidarState(RING_ANGLES, np.full(400, range_m), stamp=now)
 
 
 def _exchange(port, request: bytes, n: int, timeout: float = 1.0) -> bytes:
@@ -164,3 +166,29 @@ def test_slamtec_sdk_streams_scans_from_the_emulator(tmp_path):
         assert len(set(np.round(theta, 1))) >= 399  # every one of the 400 slots, 0.9 deg apart
         assert 0x84 in emu.requests and 0x82 in emu.requests  # the conf path and the express scan
         wait_until(lambda: emu.requests[-1] == 0x25, what="STOP from the SDK at its exit")
+
+
+def test_nothing_made_after_a_stop_goes_out():
+    """A STOP that arrives while a batch of samples is being made (a thread scheduled late makes
+    bursts): the batch is dropped, as a real sensor stops at once. Slamtec's SDK closes right after
+    STOP, and bytes arriving while it tears down crash it (a bug of its own; docs/protocols.md)."""
+    trigger = {}
+
+    def scan_fn(now):
+        if emu.samples_sent >= 200 and "sent_before" not in trigger:
+            trigger["sent_before"] = emu.samples_sent  # this batch is not counted yet
+            port.write(bytes.fromhex("A5 25"))  # STOP, in the middle of making the batch
+        return _ring(now)
+
+    emu = EmulatedRPLidar(PtyLink(), scan_fn, live=True, **A1_EXPRESS_RATE)
+    with emu, serial.Serial(emu.url, 115200, timeout=1.0) as port:
+        port.write(bytes.fromhex("A5 20"))  # SCAN: 5-byte samples after the 7-byte descriptor
+        data = b""
+        while True:
+            chunk = port.read(65536)
+            if not chunk:
+                break
+            data += chunk
+        assert emu.error is None and "sent_before" in trigger and not emu.scanning
+        assert (len(data) - 7) % 5 == 0
+        assert (len(data) - 7) // 5 == trigger["sent_before"] == emu.samples_sent
