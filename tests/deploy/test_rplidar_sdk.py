@@ -26,11 +26,16 @@ def _ring(now, range_m=1.0):
     return LidarState(RING_ANGLES, np.full(400, range_m), stamp=now)
 
 
-def _exchange(port, request: bytes, n: int, timeout: float = 1.0) -> bytes:
+def _exchange(port, request: bytes, n: int, timeout: float = 3.0) -> bytes:
     port.reset_input_buffer()
     port.write(request)
     port.timeout = timeout
     return port.read(n)
+
+
+def _nothing_more(port) -> bool:
+    port.timeout = 0.2
+    return port.read(1) == b""
 
 
 @pytest.fixture
@@ -65,7 +70,8 @@ CONF_EXCHANGES = [
 def test_lidar_conf_answers_byte_by_byte(a1, req, answer):
     _, port = a1
     expected = bytes.fromhex(answer)
-    assert _exchange(port, bytes.fromhex(req), len(expected) + 1, timeout=0.3) == expected
+    assert _exchange(port, bytes.fromhex(req), len(expected)) == expected
+    assert _nothing_more(port)
 
 
 def test_request_encoder_matches_the_hand_written_frame():
@@ -88,7 +94,8 @@ def test_bad_checksum_unknown_entry_and_unknown_mode_get_no_answer(a1):
 def test_sample_rate_answer_byte_by_byte(a1):
     _, port = a1
     # A5 59 -> length 4, type 0x15: standard and express sample durations, 250 us = 0x00FA each
-    assert _exchange(port, bytes.fromhex("A5 59"), 12, timeout=0.3) == bytes.fromhex("A5 5A 04 00 00 00 15 FA 00 FA 00")
+    assert _exchange(port, bytes.fromhex("A5 59"), 11) == bytes.fromhex("A5 5A 04 00 00 00 15 FA 00 FA 00")
+    assert _nothing_more(port)
 
 
 # An express capsule of 32 samples at 1000 mm (distance field 1000 << 2 = 0x0FA0, offsets 0):
@@ -116,7 +123,7 @@ def test_express_scan_streams_capsules_byte_by_byte(a1, mode):
     emu, port = a1
     # A5 82 05 <mode> 00 00 00 00 <checksum>: A5^82^05 = 22, ^ mode
     req = bytes((0xA5, 0x82, 0x05, mode, 0, 0, 0, 0, 0x22 ^ mode))
-    data = _exchange(port, req, 7 + 84 * 3)
+    data = _exchange(port, req, 7 + 84 * 3, timeout=5.0)
     assert data[:7] == bytes.fromhex("A5 5A 54 00 00 40 82")  # length 84, mode 1 (multiple)
     assert data[7:91] == CAPSULE_FIRST
     assert data[91:175] == CAPSULE_SECOND

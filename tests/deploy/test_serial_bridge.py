@@ -241,6 +241,7 @@ def test_a_cars_calibration_file_goes_out_at_start_and_again_after_a_reconnect(t
     with EmulatedJetRacerBoard(link) as board:
         with make_bridge("serial:" + board.url, calibration=load_board_calibration(path), params=FAST) as bridge:
             bridge.wait_ready(3.0)
+            wait_until(lambda: len(board.config_frames) >= 2, what="the calibration")
             assert board.config_frames == [CAR_PARAMS_FRAME, CAR_COEFF_FRAME]
             link.unplug()
             time.sleep(0.3)

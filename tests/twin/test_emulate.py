@@ -19,6 +19,7 @@ import pytest
 
 from deploy.bridge import BridgeParams, make_bridge
 from deploy.lidar import RPLidar, RPLidarParams
+from smartbsp.cli import main
 from smartbsp.vehicle import JETRACER
 
 pytest.importorskip("pybullet")
@@ -59,6 +60,21 @@ def end(proc, sig):
     assert "every emulator closed" in err
 
 
+def drive_until(bridge, speed, done, timeout=15.0):
+    deadline = time.monotonic() + timeout
+    while not done(bridge.odometry):
+        assert time.monotonic() < deadline, f"not there after {timeout} s: {bridge.odometry}"
+        bridge.send_command(speed, 0.0)
+        time.sleep(0.02)
+
+
+def wait_for(predicate, what, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f"no {what} after {timeout} s"
+        time.sleep(0.05)
+
+
 def range_ahead(lidar) -> float:
     lidar.read_scan(timeout=5.0)  # the newest whole revolution after this moment
     scan = lidar.read_scan(timeout=5.0)
@@ -76,15 +92,13 @@ def test_board_drives_the_car_and_the_lidar_sees_the_wall_come_closer(tmp_path):
             assert before == pytest.approx(WALL_X - JETRACER.lidar_mount_x_m, abs=0.01)
             bridge.wait_ready(10.0)
             x0 = bridge.odometry.x
-            t_end = time.monotonic() + 1.5
-            while time.monotonic() < t_end:
-                bridge.send_command(0.3, 0.0)
-                time.sleep(0.05)
+            # drive until the board says 0.3 m (the twin runs in real time, slower on a loaded machine)
+            drive_until(bridge, 0.3, lambda odom: odom.x - x0 >= 0.3)
             bridge.stop()
-            time.sleep(1.0)  # at rest again
+            wait_for(lambda: abs(bridge.odometry.v) < 0.005, "the car at rest")
             driven = bridge.odometry.x - x0
             after = range_ahead(lidar)
-        assert 0.2 < driven < 0.6  # 1.5 s at up to 0.3 m/s, from rest
+        assert 0.3 <= driven < 0.5
         assert before - after == pytest.approx(driven, abs=0.02)
     finally:
         if proc.poll() is None:
@@ -117,14 +131,10 @@ def test_can_board_over_slcan_and_rplidar_over_tcp_by_hand_then_sigint(tmp_path)
             assert _exchange(sock, bytes.fromhex("A5 52"), 10) == bytes.fromhex("A5 5A 03 00 00 00 06 00 00 00")
         with make_bridge("can:slcan:" + ports["can-board"], JETRACER, params=BRIDGE) as bridge:
             bridge.wait_ready(10.0)
-            t_end = time.monotonic() + 1.5
-            while time.monotonic() < t_end:
-                bridge.send_command(0.25, 0.0)
-                time.sleep(0.05)
-            moving = bridge.odometry
+            # the twin's wheel speed, from BoardStatus, comes up to the command
+            drive_until(bridge, 0.25, lambda odom: abs(odom.v - 0.25) < 0.02 and odom.x > 0.1)
             bridge.stop()
-        assert moving.v == pytest.approx(0.25, abs=0.05)  # the twin's wheel speed, from BoardStatus
-        assert moving.x > 0.1
+            wait_for(lambda: abs(bridge.odometry.v) < 0.005, "the wheels stopped")
     finally:
         if proc.poll() is None:
             end(proc, signal.SIGINT)
@@ -134,14 +144,13 @@ def test_can_board_over_slcan_and_rplidar_over_tcp_by_hand_then_sigint(tmp_path)
     (["rplidar", "--link", "tcp://10.0.0.1:5"], "loopback"),
     (["board", "can-board"], "one motor board"),
     (["can-board", "--link", "pty"], "can-board"),
+    (["rplidar", "--link", "pty", "--link", "pty"], "one per DEVICE"),
 ])
-def test_bad_devices_or_links_exit_2_naming_them(tmp_path, args, message):
+def test_bad_devices_or_links_exit_2_naming_them(tmp_path, caplog, args, message):
     world = tmp_path / "wall.json"
     world.write_text(json.dumps(WORLD))
-    run = subprocess.run([sys.executable, "-m", "smartbsp.cli", "emulate", *args, "--world", str(world)],
-                         capture_output=True, text=True, timeout=120, env=dict(os.environ))
-    assert run.returncode == 2, run.stderr[-2000:]
-    assert message in run.stderr and run.stdout == ""
+    assert main(["emulate", *args, "--world", str(world)]) == 2
+    assert message in caplog.text
 
 
 SDK_BIN = os.environ.get("SMARTBSP_RPLIDAR_SDK_BIN", "")
