@@ -3,7 +3,7 @@
 - :class:`EmulatedJetRacerBoard`: the Waveshare JetRacer board (serial 0xAA 0x55 protocol);
 - :class:`EmulatedCanBoard` and :class:`SlcanTcpPeer`: the CAN motor controller and a loopback
   slcan adapter that bridges a TCP client to a python-can bus;
-- :class:`EmulatedRPLidar`: an RPLIDAR A1/A2.
+- :class:`EmulatedRPLidar`: an RPLIDAR A1, answering what Slamtec's SDK asks too (scan modes, express scan).
 
 Each takes its state from a callback and enforces its own watchdog. The serial ones talk over a
 :class:`PtyLink` (a pseudo-terminal, optionally behind a stable symlink), a :class:`TcpLink`
