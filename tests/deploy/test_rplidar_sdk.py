@@ -158,13 +158,15 @@ def test_slamtec_sdk_streams_scans_from_the_emulator(tmp_path):
         with open(log, "w") as out_file:
             proc = subprocess.Popen([os.path.join(SDK_BIN, "ultra_simple"), "--channel", "--serial", emu.url,
                                      "115200"], stdout=out_file, stderr=subprocess.STDOUT)
-            time.sleep(3.0)
+            deadline = time.monotonic() + 20.0  # 11 revolutions printed, however slow the machine
+            while log.read_text().count("theta") < 400 * 11 and time.monotonic() < deadline:
+                time.sleep(0.2)
             proc.send_signal(signal.SIGINT)  # its own clean exit: STOP, then it returns
             assert proc.wait(timeout=10) == 0
         out = log.read_text()
         assert "Firmware Ver: 1.29" in out, out[:2000]
         samples = re.findall(r"theta: ([\d.]+) Dist: ([\d.]+) Q: (\d+)", out)
-        assert len(samples) >= 400 * 10, out[:2000]  # 3 s at 10 revolutions a second, minus start-up
+        assert len(samples) >= 400 * 10, out[:2000]  # ten whole revolutions at least
         theta = np.array([float(t) for t, _, _ in samples])
         dist = np.array([float(d) for _, d, _ in samples])
         ahead = (theta < 85) | (theta > 275)

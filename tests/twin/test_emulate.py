@@ -167,7 +167,9 @@ def test_slamtec_sdk_streams_the_twins_scans_from_smartbsp_emulate(tmp_path):
         with open(log, "w") as out:
             sdk = subprocess.Popen([os.path.join(SDK_BIN, "ultra_simple"), "--channel", "--serial", ports["rplidar"],
                                     "115200"], stdout=out, stderr=subprocess.STDOUT)
-            time.sleep(3.0)
+            deadline = time.monotonic() + 20.0  # 11 revolutions printed, however slow the machine
+            while log.read_text().count("theta") < 360 * 11 and time.monotonic() < deadline:
+                time.sleep(0.2)
             sdk.send_signal(signal.SIGINT)
             assert sdk.wait(timeout=10) == 0
         samples = np.array([(float(t), float(d)) for t, d in
