@@ -351,3 +351,13 @@ def test_pty_link_survives_a_host_that_never_reads(tmp_path):
 
 def test_unknown_fields_are_named_in_errors():
     assert "yaw" in str(pytest.raises(ValueError, encode_velocity, 0.0, 0.0, math.inf).value)
+
+
+def test_drive_refuses_a_bad_calibration_file_before_opening_anything(tmp_path, caplog):
+    from smartbsp.cli import main
+
+    path = tmp_path / "car.json"
+    path.write_text('{"kp": 9999}')
+    assert main(["drive", "--bridge", "serial:loop://", "--lidar", "udp://127.0.0.1:9", "--goal", "1", "0",
+                 "--board-calibration", str(path)]) == 2
+    assert f"board calibration {path}: kp = 9999 not in 0..2000" in caplog.text
