@@ -31,6 +31,10 @@ def add_arguments(parser):
     parser.add_argument("--bridge", required=True, metavar="SPEC", type=v.argtype(check_bridge_spec, name="spec"),
                         help="motor bridge: serial:///dev/ttyACM0, serial:socket://HOST:PORT, can:socketcan:can0, "
                              "can:slcan:/dev/ttyACM0, can:virtual:CH")
+    parser.add_argument("--board-calibration", metavar="FILE", default=None,
+                        help="serial bridge: this car's board parameters and steering coefficients (JSON: kp, ki, "
+                             "kd, linear_correction, servo_bias, a, b, c, d; missing keys keep the vendor driver's "
+                             "defaults), sent at every start (docs/protocols.md)")
     parser.add_argument("--lidar", required=True, metavar="SPEC", type=v.argtype(check_scan_spec, name="spec"),
                         help="scan source: rplidar:///dev/ttyUSB0, rplidar:socket://HOST:PORT, udp://127.0.0.1:PORT")
     parser.add_argument("--goal", required=True, nargs=2, type=v.COORDINATE, metavar=("X", "Y"),
@@ -72,7 +76,7 @@ def run(args) -> int:
     from smartbsp.errors import InputError
     from smartbsp.grid import GridSpec
 
-    from .bridge import make_bridge, sigterm_raises
+    from .bridge import load_board_calibration, make_bridge, sigterm_raises
     from .drive import DriveConfig, describe, drive
     from .lidar import RPLidarParams, make_scan_source
     from .stack import build_planner, build_tracker, navigator_config
@@ -95,6 +99,7 @@ def run(args) -> int:
         from .actors import check_providers
 
         check_providers(providers)
+    calibration = load_board_calibration(args.board_calibration) if args.board_calibration else None
     planner = build_planner(args.planner, spec, JETRACER, args.models, providers=providers)
     tracker = build_tracker(args.tracker, JETRACER, args.speed)
     scan_source = make_scan_source(args.lidar, lidar_params)
@@ -110,7 +115,7 @@ def run(args) -> int:
                                        "goal_rel": list(args.goal), "planner": args.planner, "models": args.models,
                                        "tracker": args.tracker, "speed_mps": args.speed},
                         vehicle=JETRACER, lidar_offset_m=(mount[0], mount[1]))
-    bridge = make_bridge(args.bridge, JETRACER)
+    bridge = make_bridge(args.bridge, JETRACER, calibration=calibration)
     result = None
     try:
         # the LiDAR first: a scan source that cannot open fails before the motor link is touched
