@@ -72,26 +72,19 @@ MAX_MOUNT = 360.0  # |yaw| (deg) of --lidar-mount: within a turn either way
 MAX_MOUNT_OFFSET_M = 1.0  # |x|, |y| of --lidar-mount: on the car (the JetRacer is 0.2 m long)
 
 
-def run(args) -> int:
+def build_stack(args):
+    """(planner, tracker) of a drive's settings (parsed flags, or the ROS node's parameters under the
+    same names): what `smartbsp drive` and `smartbsp ros` run (deploy/stack.py builds them)."""
     from smartbsp.errors import InputError
     from smartbsp.grid import GridSpec
 
-    from .bridge import load_board_calibration, make_bridge, sigterm_raises
-    from .drive import DriveConfig, describe, drive
-    from .lidar import RPLidarParams, make_scan_source
+    from .drive import DriveConfig
     from .stack import build_planner, build_tracker, navigator_config
 
-    mount = args.lidar_mount or (JETRACER.lidar_mount_x_m, JETRACER.lidar_mount_y_m,
-                                 math.degrees(JETRACER.lidar_mount_yaw_rad))
-    if max(abs(mount[0]), abs(mount[1])) > MAX_MOUNT_OFFSET_M:
-        raise InputError(f"--lidar-mount: X and Y must be within {MAX_MOUNT_OFFSET_M:g} m of the rear axle, "
-                         f"got {mount[0]:g} {mount[1]:g}")
     try:
         spec = GridSpec(fov_deg=args.fov_deg, range_m=args.range_m)
-        nav = navigator_config(JETRACER, mount[:2], args.goal_tolerance, args.replan_fraction)
-        config = DriveConfig(time_limit_s=args.time_limit, lidar_offset_m=(mount[0], mount[1]))
-        lidar_params = RPLidarParams(mount_yaw_rad=math.radians(mount[2]),
-                                     reconnect_timeout_s=args.lidar_reconnect_timeout)
+        navigator_config(JETRACER, (0.0, 0.0), args.goal_tolerance, args.replan_fraction)
+        DriveConfig(time_limit_s=args.time_limit)
     except ValueError as exc:
         raise InputError(str(exc)) from None
     providers = [p for p in args.providers.split(",") if p]
@@ -99,9 +92,32 @@ def run(args) -> int:
         from .actors import check_providers
 
         check_providers(providers)
-    calibration = load_board_calibration(args.board_calibration) if args.board_calibration else None
     planner = build_planner(args.planner, spec, JETRACER, args.models, providers=providers)
-    tracker = build_tracker(args.tracker, JETRACER, args.speed)
+    return planner, build_tracker(args.tracker, JETRACER, args.speed)
+
+
+def run(args) -> int:
+    from smartbsp.errors import InputError
+
+    from .bridge import load_board_calibration, make_bridge, sigterm_raises
+    from .drive import DriveConfig, describe, drive
+    from .lidar import RPLidarParams, make_scan_source
+    from .stack import navigator_config
+
+    mount = args.lidar_mount or (JETRACER.lidar_mount_x_m, JETRACER.lidar_mount_y_m,
+                                 math.degrees(JETRACER.lidar_mount_yaw_rad))
+    if max(abs(mount[0]), abs(mount[1])) > MAX_MOUNT_OFFSET_M:
+        raise InputError(f"--lidar-mount: X and Y must be within {MAX_MOUNT_OFFSET_M:g} m of the rear axle, "
+                         f"got {mount[0]:g} {mount[1]:g}")
+    try:
+        nav = navigator_config(JETRACER, mount[:2], args.goal_tolerance, args.replan_fraction)
+        config = DriveConfig(time_limit_s=args.time_limit, lidar_offset_m=(mount[0], mount[1]))
+        lidar_params = RPLidarParams(mount_yaw_rad=math.radians(mount[2]),
+                                     reconnect_timeout_s=args.lidar_reconnect_timeout)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    calibration = load_board_calibration(args.board_calibration) if args.board_calibration else None
+    planner, tracker = build_stack(args)
     scan_source = make_scan_source(args.lidar, lidar_params)
     out = args.out or os.path.join("runs", "drive", time.strftime("%Y%m%d-%H%M%S", time.gmtime()))
     log_path = log_path_for(args, out)

@@ -17,6 +17,7 @@ vehicle's width plus a margin, ahead of the car) raise `safety_stop`: the caller
 """
 import math
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 
@@ -65,6 +66,9 @@ class Plan:
     cost: dict  # dist, curv, obs, total
     grid: np.ndarray  # [5, 5] float32
     safety_stop: bool = False
+    # [S, samples, 2] planning frame: the path each actor chose this cycle (for RViz and logs); None
+    # when no actor ran (exact planner, direct path, or no path could be free)
+    candidates: Optional[np.ndarray] = None
 
 
 @dataclass
@@ -178,14 +182,14 @@ class Planner:
         cost["total"] = self.config.weights.dist * cost["dist"]
         return Plan(True, "direct", -1, -1, ctrl, path, cost, grid, safety_stop)
 
-    def _plan_from(self, source, nearest, target, index, collides, grid, safety_stop) -> Plan:
+    def _plan_from(self, source, nearest, target, index, collides, grid, safety_stop, candidates=None) -> Plan:
         w = self.config.weights
         dist = float(self.paths.dist_cost[target, index])
         curv = float(self.paths.curv_cost[index])
         obs = float(collides)
         cost = {"dist": dist, "curv": curv, "obs": obs, "total": w.dist * dist + w.curv * curv + w.obs * obs}
         return Plan(source != "blocked", source, nearest, target, self.paths.control_points[index],
-                    self.paths.points[index], cost, grid, safety_stop)
+                    self.paths.points[index], cost, grid, safety_stop, candidates)
 
     def plan(self, points_body, goal_body) -> Plan:
         """Plan one cycle from scan points [N, 2] and the goal (x, y), both in the planning frame."""
@@ -251,15 +255,18 @@ class Planner:
             collides = (self.paths.footprint[index] & occupied).any(axis=1)
             if near_hits is not None:
                 collides |= near_hits[index]
+            candidates = self.paths.points[index]
             if not collides[nearest]:
-                return self._plan_from("actor", nearest, nearest, index[nearest], False, grid, safety_stop)
+                return self._plan_from("actor", nearest, nearest, index[nearest], False, grid, safety_stop, candidates)
             if not collides.all():
                 w = self.config.weights
                 score = w.curv * self.paths.curv_cost[index] + w.obs * collides
                 k = int(np.argmin(score))
-                return self._plan_from("fallback_target", nearest, k, index[k], False, grid, safety_stop)
+                return self._plan_from("fallback_target", nearest, k, index[k], False, grid, safety_stop, candidates)
             if not self.config.exact_fallback:
-                return self._plan_from("blocked", nearest, nearest, index[nearest], True, grid, safety_stop)
+                return self._plan_from("blocked", nearest, nearest, index[nearest], True, grid, safety_stop,
+                                       candidates)
         best = self.paths.optimal(grid[None], nearest, None if near_hits is None else near_hits[None])
         source = "blocked" if best.collides[0] else "exact" if self.actors is None else "exact_fallback"
-        return self._plan_from(source, nearest, nearest, int(best.index[0]), bool(best.collides[0]), grid, safety_stop)
+        return self._plan_from(source, nearest, nearest, int(best.index[0]), bool(best.collides[0]), grid, safety_stop,
+                               None if self.actors is None else candidates)

@@ -33,6 +33,7 @@ COMMANDS = {
     "hil": "twin.cmd_hil",
     "emulate": "twin.cmd_emulate",
     "drive": "deploy.cmd_drive",
+    "ros": "deploy.cmd_ros",
     "replay": "deploy.cmd_replay",
 }
 

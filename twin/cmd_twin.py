@@ -4,14 +4,16 @@
                           [--tracker pid|pure_pursuit] [--seed S] [--gui] [--out DIR] [--log FILE | --no-log]
   smartbsp twin sweep --generator scenario1 --worlds 100 --seed S --jobs N
                       [--planner smartbsp --planner exact] --out DIR
+  smartbsp twin ros WORLD [--rate FACTOR] [--exit-on-outcome] [ROS_ARG ...]
 
 WORLD is a world file (.json/.yaml), a generator spec NAME:SEED (e.g. scenario1:7), or a ROS
 map_server YAML with --start X Y YAW --goal X Y. `run` writes OUT/result.json, OUT/path.png and
 the run's MCAP log OUT/run.mcap (docs/logs.md; OUT defaults to runs/<world name>) and exits 0
-when the goal was reached, 1 when not, 2 on bad input. `sweep` writes OUT/<planner>/<world>/result.json
-and path.png per run as it finishes (re-running into the same OUT skips finished runs, if
-OUT/sweep.json shows they were made with the same options; else the sweep is refused), then
-OUT/summary.json and OUT/summary.md. See docs/twin.md.
+when the goal was reached, 1 when not, 2 on bad input. `ros` runs the twin as a ROS 1 simulator
+(scan, odom, tf, clock; cmd_vel in) for `smartbsp ros` or any other ROS planner (twin/ros_sim.py).
+`sweep` writes OUT/<planner>/<world>/result.json and path.png per run as it finishes (re-running
+into the same OUT skips finished runs, if OUT/sweep.json shows they were made with the same options;
+else the sweep is refused), then OUT/summary.json and OUT/summary.md. See docs/twin.md.
 """
 import json
 import logging
@@ -39,7 +41,7 @@ SWEEP_FORMAT = "smartbsp.sweep/1"
 
 
 def add_arguments(parser) -> None:
-    sub = parser.add_subparsers(dest="twin_command", metavar="{run,sweep}")
+    sub = parser.add_subparsers(dest="twin_command", metavar="{run,sweep,ros}")
     sub.required = True
     run_p = sub.add_parser("run", help="drive one world; writes result.json and path.png")
     run_p.add_argument("world", metavar="WORLD", help="world file, NAME:SEED generator spec, or map_server YAML")
@@ -59,6 +61,17 @@ def add_arguments(parser) -> None:
     sweep_p.add_argument("--out", metavar="DIR", type=v.OUT_DIR, default=os.path.join("runs", "sweep"),
                          help="output folder (default runs/sweep)")
     _common(sweep_p, multi_planner=True)
+    ros_p = sub.add_parser("ros", help="the twin as a ROS 1 simulator: scan, odom, tf, clock out; cmd_vel in")
+    ros_p.add_argument("world", metavar="WORLD", help="world file, NAME:SEED generator spec, or map_server YAML")
+    ros_p.add_argument("--rate", type=v.NON_NEGATIVE, default=1.0,
+                       help="simulated seconds per wall second (default 1: real time; 0: as fast as it can)")
+    ros_p.add_argument("--exit-on-outcome", action="store_true",
+                       help="end at the goal (exit 0), a collision or the time limit (exit 1)")
+    ros_p.add_argument("--vehicle", choices=("jetracer", "diffdrive"), help="default: the world's, else jetracer")
+    ros_p.add_argument("--seed", type=v.SEED, default=0, help="LiDAR noise seed (default 0)")
+    ros_p.add_argument("--start", type=v.COORDINATE, nargs=3, metavar=("X", "Y", "YAW"), help="start pose, map worlds")
+    ros_p.add_argument("--goal", type=v.COORDINATE, nargs=2, metavar=("X", "Y"), help="goal, map worlds")
+    ros_p.add_argument("ros_args", nargs="*", metavar="ROS_ARG", help="ROS remappings, e.g. scan:=/twin/scan")
 
 
 MAX_SWEEP_WORLDS = 100_000
@@ -92,7 +105,26 @@ def _common(p, multi_planner: bool = False) -> None:
 def run(args) -> int:
     if args.twin_command == "run":
         return _run_one(args)
+    if args.twin_command == "ros":
+        return _ros(args)
     return _sweep(args)
+
+
+def _ros(args) -> int:
+    from deploy.bridge import sigterm_raises
+    from deploy.ros import import_rospy
+
+    world, _ = resolve_world(args.world, args.start, args.goal)
+    rospy = import_rospy()
+    from twin.ros_sim import RosTwin
+
+    with sigterm_raises():
+        try:
+            return RosTwin(rospy, world, args.rate, args.vehicle, args.seed, args.exit_on_outcome, args.ros_args).run()
+        except KeyboardInterrupt:
+            return 0
+        finally:
+            rospy.signal_shutdown("smartbsp twin ros exits")
 
 
 # ---------------------------------------------------------------------------------------------
