@@ -53,10 +53,11 @@ def log_to_rosout() -> None:
     loggers also go where rospy.loginfo goes, the console and the /rosout topic."""
     import logging
 
-    ours = logging.getLogger("smartbsp")
-    for handler in logging.getLogger("rosout").handlers:
-        if handler not in ours.handlers:
-            ours.addHandler(handler)
+    for name in ("smartbsp", "deploy", "twin"):
+        ours = logging.getLogger(name)
+        for handler in logging.getLogger("rosout").handlers:
+            if handler not in ours.handlers:
+                ours.addHandler(handler)
 
 
 def ros_available() -> bool:

@@ -25,6 +25,7 @@ from typing import Optional
 
 import numpy as np
 
+from smartbsp.errors import InputError
 from smartbsp.vehicle import JETRACER, yaw_rate_from_steer
 
 from .drive import goal_in_odometry_frame, pose_at
@@ -72,8 +73,11 @@ class PlannerNode:
             from .cmd_drive import build_stack
 
             self.stack = build_stack(self.params)  # checks every parameter, loads the models
-        except BaseException:
+        except InputError:
             self.stop("invalid parameters")
+            raise
+        except BaseException:
+            self.stop("start-up failed")
             raise
         self.tf_buffer = tf2_ros.Buffer()
         self._tf_listener = tf2_ros.TransformListener(self.tf_buffer)
@@ -151,7 +155,7 @@ class PlannerNode:
                     continue
                 if next_tick is None or now < last_tick:  # (re)start, or the clock went back
                     next_tick, last_tick = now, now
-                if now >= next_tick:
+                if now >= next_tick - 1e-6:  # a sim clock steps by whole ticks: no rounding misses
                     self._tick(now, max(now - last_tick, 0.0))
                     last_tick = now
                     next_tick = max(next_tick + dt, now)

@@ -61,9 +61,9 @@ class RosTwin:
         rospy.init_node("smartbsp_twin", argv=["smartbsp_twin"] + list(ros_args), disable_signals=True)
         log_to_rosout()
         self.clock_pub = rospy.Publisher("/clock", Clock, queue_size=10)
-        self.odom_pub = rospy.Publisher("odom", Odometry, queue_size=10)
-        self.scan_pub = rospy.Publisher("scan", LaserScan, queue_size=2)
-        self.tf_pub = rospy.Publisher("/tf", TFMessage, queue_size=10)
+        self.odom_pub = rospy.Publisher("odom", Odometry, queue_size=50)
+        self.scan_pub = rospy.Publisher("scan", LaserScan, queue_size=10)
+        self.tf_pub = rospy.Publisher("/tf", TFMessage, queue_size=50)
         self.tf_static_pub = rospy.Publisher("/tf_static", TFMessage, queue_size=1, latch=True)
         rospy.Subscriber("cmd_vel", Twist, self._on_cmd, queue_size=1)
         self._cmd = (0.0, 0.0, -math.inf)  # speed, yaw rate, sim time received
