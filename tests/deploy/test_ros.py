@@ -91,7 +91,8 @@ class Recorder:
     def __init__(self, rospy, topics):
         self.lock = threading.Lock()
         self.messages = {name: [] for name in topics}
-        self.subs = [rospy.Subscriber(name, kind, self._callback(name), queue_size=100) for name, kind in topics.items()]
+        self.subs = [rospy.Subscriber(name, kind, self._callback(name), queue_size=100)
+                     for name, kind in topics.items()]
 
     def _callback(self, name):
         def record(msg):
