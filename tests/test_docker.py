@@ -69,3 +69,36 @@ def test_ci_checks_every_jetson_pin_has_an_aarch64_cp38_wheel():
                  "-r docker/requirements-jetson.txt", "onnxruntime==1.10.0"):
         assert flag in line
     assert line.lstrip().startswith("if ! ") and "exit 1" in ci.split("pip download", 1)[1].split("fi", 1)[0]
+
+
+def test_jetson_ros_image_is_noetic_on_jetpack_46_with_the_runtime_on_python38():
+    ins = instructions("docker/jetson-ros.Dockerfile")
+    args = dict(a.split("=", 1) for kind, a in ins if kind == "ARG" and "=" in a)
+    assert args["ROS_BASE"].startswith("dustynv/ros:noetic-") and args["ROS_BASE"].endswith("-l4t-r32.7.1")
+    jetson = dict(a.split("=", 1) for kind, a in instructions("docker/jetson.Dockerfile") if kind == "ARG" and "=" in a)
+    assert args["ORT_WHEEL"] == jetson["ORT_WHEEL"]  # one runtime stack for both images
+    runs = " ".join(a for kind, a in ins if kind == "RUN")
+    assert "python3.8 -m venv /opt/venv" in runs and "-r /tmp/requirements-jetson.txt" in runs
+    # tf2's compiled binding rebuilt for the venv's Python 3.8, and the image checks that it imports
+    assert "tf2_ros tf2_py" in runs and "-DPYTHON_EXECUTABLE=/opt/venv/bin/python" in runs
+    assert "import rospy, tf2_ros, deploy.ros_node" in runs
+    for pin in re.findall(r'"([A-Za-z_]+)[=<>]=?[^"]*"', runs):
+        assert re.search(rf'"{pin}==', runs) or pin in ("pip", "setuptools"), f"{pin} is not pinned"
+    for kind, arg in ins:
+        if kind == "COPY":
+            for src in arg.split()[:-1]:
+                assert (ROOT / src).exists(), f"COPY source {src} missing"
+    assert ("ENTRYPOINT", '["/usr/local/bin/smartbsp-ros-env", "smartbsp", "ros"]') in ins
+    assert 'source "%s/setup.bash"' in runs and "source /opt/ros_py38/setup.bash" in runs
+    env_at = next(i for i, (kind, a) in enumerate(ins) if kind == "ENV" and "OPENBLAS_CORETYPE=ARMV8" in a)
+    assert env_at < next(i for i, (kind, _) in enumerate(ins) if kind == "RUN")  # as docker/jetson.Dockerfile
+
+
+def test_ci_installs_the_ros_packages_the_node_asks_for():
+    from deploy.ros import ROS_APT_PACKAGES
+
+    ci = (ROOT / ".ci/run").read_text()
+    listed = re.search(r'ROS_APT="([^"]*)"', ci.replace("\\\n", "")).group(1).split()
+    assert listed == ROS_APT_PACKAGES.split()
+    readme = (ROOT / "README.md").read_text()
+    assert "docker/jetson-ros.Dockerfile" in readme and "smartbsp ros" in readme
