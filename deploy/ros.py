@@ -173,21 +173,6 @@ def ranges_for_message(ranges: np.ndarray) -> list:
     return np.where(np.isfinite(r), r, np.inf).tolist()
 
 
-def compose(a: Sequence[float], b: Sequence[float]) -> Tuple[float, float, float]:
-    """Pose b (x, y, yaw) given in the frame of pose a, in a's parent frame."""
-    c, s = math.cos(a[2]), math.sin(a[2])
-    yaw = math.atan2(math.sin(a[2] + b[2]), math.cos(a[2] + b[2]))
-    return a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], yaw
-
-
-def relative(a: Sequence[float], b: Sequence[float]) -> Tuple[float, float, float]:
-    """Pose b (x, y, yaw, in some frame) in the frame of pose a (in the same frame)."""
-    c, s = math.cos(a[2]), math.sin(a[2])
-    dx, dy = b[0] - a[0], b[1] - a[1]
-    yaw = math.atan2(math.sin(b[2] - a[2]), math.cos(b[2] - a[2]))
-    return c * dx + s * dy, -s * dx + c * dy, yaw
-
-
 def grid_cell_outline(spec, row: int, col: int, arc_points: int = 5) -> np.ndarray:
     """[2 * arc_points, 2] the outline of grid cell (row, col) in the planning frame, inner arc then
     outer arc (for drawing; GridSpec's sectors and rings, docs/planner.md)."""

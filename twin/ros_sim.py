@@ -12,7 +12,8 @@ steering angle for the JetRacer); a command older than 1 s of sim time stops the
 jetracer_ros does. Paced at `rate` x real time (0: as fast as it can).
 
 Outcomes are logged (goal reached, collision, time limit); with `exit_on_outcome` the simulator
-ends there with status 0 (reached) or 1 (collision, time limit).
+ends 1 s of sim time after the first one (so subscribers get the state that ended it) with status
+0 (reached) or 1 (collision, time limit).
 """
 import logging
 import math
@@ -20,7 +21,8 @@ import time
 
 import numpy as np
 
-from deploy.ros import log_to_rosout, quaternion_of_yaw, ranges_for_message, relative
+from deploy.ros import log_to_rosout, quaternion_of_yaw, ranges_for_message
+from smartbsp.frames import to_child, wrap_angle
 from smartbsp.lidar import beam_angles
 from smartbsp.vehicle import steer_from_yaw_rate
 from twin.sim import Twin, TwinConfig
@@ -29,6 +31,7 @@ from twin.world import World
 log = logging.getLogger("smartbsp.twin.ros")
 
 CMD_TIMEOUT_S = 1.0  # jetracer_ros zeroes a command older than this
+LINGER_S = 1.0  # with exit_on_outcome, sim time run on after the outcome so subscribers see it
 FRAMES = {"map": "map", "odom": "odom", "base": "base_footprint", "laser": "laser_frame"}
 
 
@@ -92,7 +95,9 @@ class RosTwin:
 
         stamp = self._stamp()
         self.clock_pub.publish(Clock(clock=stamp))
-        x, y, yaw = relative(self.start, self.twin.pose())  # odometry starts at zero, as on the car
+        pose = self.twin.pose()  # odometry starts at zero, as on the car: the pose in the start's frame
+        (x, y), yaw = to_child(pose[:2], self.start)[0], float(wrap_angle(pose[2] - self.start[2]))
+        x, y = float(x), float(y)
         odom = Odometry()
         odom.header.frame_id, odom.header.stamp, odom.child_frame_id = FRAMES["odom"], stamp, FRAMES["base"]
         odom.pose.pose.position.x, odom.pose.pose.position.y = x, y
@@ -145,9 +150,9 @@ class RosTwin:
         self._publish_scan()
         log.info("%s: simulating at %s; goal %.2f, %.2f in the map frame", self.world.name,
                  f"{self.rate:g} x real time" if self.rate > 0 else "full speed", *self.world.goal)
-        wall0, reported = time.monotonic(), set()
+        wall0, reported, first, end_at = time.monotonic(), set(), None, math.inf
         try:
-            while not rospy.is_shutdown():
+            while not rospy.is_shutdown() and twin.time_s < end_at:
                 self._command()
                 lidar_due = twin.step_control()
                 self._publish_state()
@@ -158,13 +163,13 @@ class RosTwin:
                     reported.add(outcome)
                     pose = twin.pose()
                     log.info("%s at %.1f s sim time, car at %.2f, %.2f (map frame)", outcome, twin.time_s, *pose[:2])
-                    if self.exit_on_outcome:
-                        return 0 if outcome == "reached" else 1
+                    if self.exit_on_outcome and first is None:
+                        first, end_at = outcome, twin.time_s + LINGER_S
                 if self.rate > 0:
                     lag = twin.time_s / self.rate - (time.monotonic() - wall0)
                     if lag > 0:
                         time.sleep(lag)
         finally:
             twin.close()
-        return 0
+        return 1 if first not in (None, "reached") else 0
 

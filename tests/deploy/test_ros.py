@@ -20,6 +20,7 @@ import pytest
 
 from deploy.ros import ROS_APT_PACKAGES, import_rospy, ros_available
 
+pytestmark = pytest.mark.filterwarnings("ignore:notifyAll:DeprecationWarning")  # inside Debian's rospy
 ROOT = Path(__file__).resolve().parents[2]
 WORLD = ROOT / "twin" / "worlds" / "car_test1_seed0.json"  # 2.3 m past one wall, 120 deg / 0.8 m sensor
 NODE_PARAMS = ["_fov_deg:=120", "_range_m:=0.8", "_goal_tolerance:=0.2"]  # the world's sensor and tolerance
@@ -66,8 +67,10 @@ def ros(tmp_path_factory):
         while not rosgraph.Master("/smartbsp_test").is_online():
             assert core.poll() is None and time.monotonic() < deadline, "roscore did not come up"
             time.sleep(0.1)
-        # before any twin sets /use_sim_time: this node's clock is the wall clock
+        # this node's clock is the wall clock; the twin's and the node's are the twin's /clock, so
+        # both can start at once (the twin would set it too, but the node may read it first)
         rospy.init_node("smartbsp_test", anonymous=True, disable_signals=True)
+        rospy.set_param("/use_sim_time", True)
         yield rospy, env
     finally:
         if rospy.core.is_initialized():
@@ -160,10 +163,8 @@ def test_the_node_drives_the_ros_twin_to_a_goal_given_in_the_map_frame(ros, tmp_
     rec = Recorder(rospy, _topics(rospy))
     goal_pub = rospy.Publisher("/move_base_simple/goal", PoseStamped, queue_size=1, latch=True)
     twin = _spawn(env, "twin", "ros", str(WORLD), "--rate", "2", "--exit-on-outcome", log_path=tmp_path / "twin.log")
-    node = None
+    node = _spawn(env, "ros", *NODE_PARAMS, log_path=tmp_path / "node.log")
     try:
-        rec.wait_for("/clock", timeout=30.0)
-        node = _spawn(env, "ros", *NODE_PARAMS, log_path=tmp_path / "node.log")
         goal = PoseStamped()
         goal.header.frame_id = "map"  # the twin's world frame: tf map -> odom -> base_footprint
         goal.pose.position.x, goal.pose.position.y = world["goal"]
@@ -177,8 +178,7 @@ def test_the_node_drives_the_ros_twin_to_a_goal_given_in_the_map_frame(ros, tmp_
         rec.close()
         goal_pub.unregister()
         _kill(twin)
-        if node is not None:
-            _kill(node, signal.SIGTERM)
+        _kill(node, signal.SIGTERM)
     node_log = (tmp_path / "node.log").read_text()
     assert "goal 2.30, 0.00 reached" in node_log and "zero cmd_vel: shutdown" in node_log
     assert node.returncode == 128 + signal.SIGTERM, node_log[-2000:]
@@ -214,11 +214,9 @@ def test_killing_the_twin_makes_the_node_publish_zero_cmd_vel(ros, tmp_path):
     rospy, env = ros
     rec = Recorder(rospy, {k: v for k, v in _topics(rospy).items() if k in ("/clock", "/cmd_vel")})
     twin = _spawn(env, "twin", "ros", str(WORLD), "--rate", "2", log_path=tmp_path / "twin.log")
-    node = None
+    # the goal as a parameter this time: 2.3 m ahead of where the car starts
+    node = _spawn(env, "ros", *NODE_PARAMS, "_goal:=[2.296, 0.0]", log_path=tmp_path / "node.log")
     try:
-        rec.wait_for("/clock", timeout=30.0)
-        # the goal as a parameter this time: 2.3 m ahead of where the car starts
-        node = _spawn(env, "ros", *NODE_PARAMS, "_goal:=[2.296, 0.0]", log_path=tmp_path / "node.log")
         rec.wait_for("/cmd_vel", moving, timeout=30.0)
         time.sleep(0.5)
         _kill(twin)  # SIGKILL: no goodbye, and the sim clock stops with it
@@ -230,8 +228,7 @@ def test_killing_the_twin_makes_the_node_publish_zero_cmd_vel(ros, tmp_path):
     finally:
         rec.close()
         _kill(twin)
-        if node is not None:
-            _kill(node, signal.SIGTERM)
+        _kill(node, signal.SIGTERM)
     # within the odometry timeout, plus delivery (generous: CI machines are shared)
     assert t_zero - killed <= ODOM_TIMEOUT_S + 0.5
     assert len(after) >= 10 and all(zero(m) for m in after)  # keeps commanding zero at its control rate

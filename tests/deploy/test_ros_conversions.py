@@ -8,13 +8,11 @@ import pytest
 from deploy.cmd_drive import add_arguments
 from deploy.planner import Planner, PlannerConfig
 from deploy.ros import (
-    compose,
     grid_cell_outline,
     laser_to_body_points,
     quaternion_of_yaw,
     ranges_for_message,
     read_parameters,
-    relative,
     yaw_of_quaternion,
 )
 from smartbsp.errors import InputError
@@ -62,13 +60,11 @@ def test_an_upside_down_lidar_mirrors_left_and_right():
     np.testing.assert_allclose(points, [[1.0, 0.0], [0.0, -1.0]], atol=1e-12)
 
 
-def test_yaw_quaternion_round_trip_and_pose_algebra():
+def test_yaw_quaternion_round_trip():
     for yaw in (-3.0, -math.pi / 2, 0.0, 0.3, 2.5):
         assert yaw_of_quaternion(*quaternion_of_yaw(yaw)) == pytest.approx(yaw)
-    start, pose = (1.0, -2.0, 0.7), (0.5, 0.25, -1.2)
-    np.testing.assert_allclose(relative(start, compose(start, pose)), pose, atol=1e-12)
-    # a quarter turn left: the local x axis is the parent's y axis
-    np.testing.assert_allclose(compose((0.0, 0.0, math.pi / 2), (1.0, 0.0, 0.0)), (0.0, 1.0, math.pi / 2), atol=1e-12)
+    # a quarter turn left about z, written out: (0, 0, sin 45 deg, cos 45 deg)
+    np.testing.assert_allclose(quaternion_of_yaw(math.pi / 2), (0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5)))
 
 
 def test_no_return_is_plus_infinity_in_a_laser_scan():
