@@ -114,6 +114,9 @@ def read_parameters(get: Callable[[str, Any], Any]) -> argparse.Namespace:
         value = get(name, action.default)
         if action.type is float:
             value = _number(name, value)
+        elif isinstance(action.default, bool):  # a switch (--no-log): a boolean parameter
+            if not isinstance(value, bool):
+                raise InputError(f"parameter ~{name}: expected true or false, got {value!r}")
         elif value is not None and not isinstance(value, str):
             raise InputError(f"parameter ~{name}: expected a string, got {value!r}")
         if action.choices is not None and value not in action.choices:

@@ -68,6 +68,8 @@ class PlannerNode:
         self._goal_msg = None
         self.params = None
         self.stack = None
+        self.runlog = None
+        self._log_decided = False  # the log opens once the LiDAR's mount is known (it records it)
         try:
             self.params = read_parameters(lambda name, default: rospy.get_param("~" + name, default))
             from .cmd_drive import build_stack
@@ -162,6 +164,8 @@ class PlannerNode:
                 self._diagnostics(wall, now)
         finally:
             self.stop("shutdown")
+            if self.runlog is not None:
+                self.runlog.close()
 
     def _stale(self, now: float, wall: float) -> Optional[str]:
         """Why the car must stand still (no fresh odometry, or no fresh scan while driving), or None."""
@@ -216,10 +220,15 @@ class PlannerNode:
                 return
             from .stack import navigator_config
 
+            if not self._log_decided:
+                self._log_decided = True
+                self.runlog = self._open_runlog(self.lidar_mount[0][:2])
             planner, tracker = self.stack
             self.nav = Navigator(planner, tracker, self.goal_odom, navigator_config(
                 JETRACER, self.lidar_mount[0][:2], self.params.goal_tolerance, self.params.replan_fraction))
         cmd = self.nav.update(pose, dt, points, scan_pose)
+        if self.runlog is not None:
+            self.runlog.tick(pose, cmd, self.nav, points, scan_pose, status={"state": self.state})
         if cmd.replanned and cmd.plan is not None:
             self._publish_plan(cmd.plan, scan_pose, odom_frame, stamp)
         if cmd.stop_reason == "goal":
@@ -228,6 +237,27 @@ class PlannerNode:
             return
         self.state = "driving" if cmd.stop_reason is None else f"stopped: {cmd.stop_reason}"
         self.publish_command(cmd.speed, cmd.steer)
+
+    def _open_runlog(self, lidar_xy):
+        """The run's MCAP log (deploy/runlog.py, as `drive` writes it; times are ROS time), or None
+        with ~no_log. Its planner is the one the Navigators use, so every cycle is logged."""
+        import os
+
+        from .runlog import RunLog, log_path_for
+
+        p = self.params
+        out = p.out or os.path.join("runs", "ros", time.strftime("%Y%m%d-%H%M%S", time.gmtime()))
+        path = log_path_for(p, out)
+        if path is None:
+            return None
+        runlog = RunLog(path, run={"command": "ros", "goal_rel": list(p.goal) if p.goal else None,
+                                   "planner": p.planner, "models": p.models, "tracker": p.tracker,
+                                   "speed_mps": p.speed},
+                        vehicle=JETRACER, lidar_offset_m=lidar_xy, clock_ns=lambda: int(self.rospy.get_time() * 1e9))
+        planner, tracker = self.stack
+        self.stack = (runlog.watch(planner), tracker)
+        log.info("run log: %s", path)
+        return runlog
 
     # -- goals -----------------------------------------------------------------------------------
     def _take_goal_message(self, msg, odom_frame: str, now: float) -> None:

@@ -162,8 +162,9 @@ def test_the_node_drives_the_ros_twin_to_a_goal_given_in_the_map_frame(ros, tmp_
     world = json.loads(WORLD.read_text())
     rec = Recorder(rospy, _topics(rospy))
     goal_pub = rospy.Publisher("/move_base_simple/goal", PoseStamped, queue_size=1, latch=True)
-    twin = _spawn(env, "twin", "ros", str(WORLD), "--rate", "2", "--exit-on-outcome", log_path=tmp_path / "twin.log")
-    node = _spawn(env, "ros", *NODE_PARAMS, log_path=tmp_path / "node.log")
+    # real time, as on the car (at 2x a loaded machine makes the node miss ticks)
+    twin = _spawn(env, "twin", "ros", str(WORLD), "--exit-on-outcome", log_path=tmp_path / "twin.log")
+    node = _spawn(env, "ros", *NODE_PARAMS, f"_log:={tmp_path / 'run.mcap'}", log_path=tmp_path / "node.log")
     try:
         goal = PoseStamped()
         goal.header.frame_id = "map"  # the twin's world frame: tf map -> odom -> base_footprint
@@ -193,7 +194,7 @@ def test_the_node_drives_the_ros_twin_to_a_goal_given_in_the_map_frame(ros, tmp_
     scan = rec.get("/scan")[-1][1]
     assert scan.header.frame_id == "laser_frame" and len(scan.ranges) == 360
     # the node commands on the sim clock, once per 50 Hz control tick at most; a loaded machine
-    # makes it miss ticks (26-37 Hz measured with this machine shared 6-fold), never add any
+    # makes it miss ticks (26-37 Hz measured at 2x real time with this machine shared 8-fold), never add any
     cmds = rec.get("/cmd_vel")
     t_first = next(t for t, m in cmds if moving(m))
     t_last = max(t for t, m in cmds if not zero(m))
@@ -206,6 +207,14 @@ def test_the_node_drives_the_ros_twin_to_a_goal_given_in_the_map_frame(ros, tmp_
     namespaces = {mk.ns for _, m in rec.get("/smartbsp/markers") for mk in m.markers}
     assert {"grid", "chosen", "candidates"} <= namespaces
     statuses = [s for _, m in rec.get("/diagnostics") for s in m.status if s.name == "smartbsp: planner"]
+    # the node's run log (deploy/runlog.py, as drive writes it), closed cleanly at shutdown
+    from deploy.runlog import META_RUN, read_log
+
+    run_log = read_log(tmp_path / "run.mcap")
+    assert run_log.complete and run_log.metadata[META_RUN]["command"] == "ros"
+    cycles = run_log.topic("/planner/cycle")
+    assert len(cycles) >= len(paths) and len(run_log.topic("/cmd")) > 100
+    assert run_log.metadata[META_RUN]["frames"]["lidar_offset_m"] == pytest.approx([0.06, 0.0])
     driving = [s for s in statuses if s.message == "driving"]
     assert driving and {"cycles", "replans", "distance_to_goal_m"} <= {kv.key for kv in driving[-1].values}
 

@@ -35,13 +35,14 @@ def test_parameters_default_to_the_drive_flags():
 
 
 def test_parameters_take_ros_values_and_name_the_bad_one():
-    given = {"goal": [2, -1.5], "speed": 0.2, "planner": "exact", "fov_deg": 120}
+    given = {"goal": [2, -1.5], "speed": 0.2, "planner": "exact", "fov_deg": 120, "no_log": True}
     params = read_parameters(lambda name, default: given.get(name, default))
-    assert params.goal == (2.0, -1.5) and params.speed == 0.2 and params.planner == "exact"
+    assert params.goal == (2.0, -1.5) and params.speed == 0.2 and params.planner == "exact" and params.no_log
     assert params.fov_deg == 120.0 and isinstance(params.fov_deg, float)
     for bad, field in (({"speed": "fast"}, "~speed"), ({"planner": "astar"}, "~planner"), ({"goal": [1]}, "~goal"),
                        ({"goal": "1 2"}, "~goal"), ({"odom_timeout": 0}, "~odom_timeout"),
-                       ({"speed": True}, "~speed"), ({"range_m": float("nan")}, "~range_m")):
+                       ({"speed": True}, "~speed"), ({"range_m": float("nan")}, "~range_m"),
+                       ({"no_log": "yes"}, "~no_log")):
         with pytest.raises(InputError, match=field):
             read_parameters(lambda name, default, bad=bad: bad.get(name, default))
 
