@@ -74,7 +74,7 @@ def ros_available() -> bool:
 # Parameters: the `smartbsp drive` flags that make sense without a bridge and a LiDAR port, under
 # their argparse names and defaults (so the two commands cannot drift apart), plus the node's own.
 
-DRIVE_FLAGS_NOT_PARAMETERS = ("help", "bridge", "lidar", "lidar_mount", "lidar_reconnect_timeout")
+DRIVE_FLAGS_NOT_PARAMETERS = ("help", "bridge", "lidar", "lidar_mount", "lidar_reconnect_timeout", "board_calibration")
 NODE_PARAMETERS = {  # name: (default, type, help)
     "control_hz": (50.0, float, "control ticks per second (ROS time)"),
     "odom_timeout": (0.5, float, "seconds without odometry (ROS or wall time) that stop the car"),
@@ -98,29 +98,42 @@ def _number(name: str, value: Any) -> float:
     return float(value)
 
 
+def _flag_value(name: str, action: argparse.Action, value: Any) -> Any:
+    """A parameter's value checked as the CLI checks its flag (the action's type and choices)."""
+    if isinstance(action.default, bool):  # a switch (--no-log): a boolean parameter
+        if not isinstance(value, bool):
+            raise InputError(f"parameter ~{name}: expected true or false, got {value!r}")
+        return value
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise InputError(f"parameter ~{name}: expected a {'string' if action.type is None else 'number'}, "
+                         f"got {value!r}")
+    if action.type is not None:
+        try:
+            value = action.type(str(value))
+        except (argparse.ArgumentTypeError, ValueError) as exc:
+            raise InputError(f"parameter ~{name}: {exc}") from None
+    elif not isinstance(value, str):
+        raise InputError(f"parameter ~{name}: expected a string, got {value!r}")
+    if action.choices is not None and value not in action.choices:
+        raise InputError(f"parameter ~{name}: expected one of {', '.join(action.choices)}, got {value!r}")
+    return value
+
+
 def read_parameters(get: Callable[[str, Any], Any]) -> argparse.Namespace:
-    """The node's settings from `get(name, default)` (rospy.get_param on "~name"), typed like the CLI's
-    flags; InputError names the parameter at fault. `goal` is None or (x, y)."""
+    """The node's settings from `get(name, default)` (rospy.get_param on "~name"), each checked as
+    `smartbsp drive` checks its flag; InputError names the parameter at fault. `goal` is None or (x, y)."""
     values = {}
     for name, action in drive_flags().items():
-        if name == "goal":
-            goal = get(name, None)
-            if goal is not None:
-                if isinstance(goal, str) or not isinstance(goal, Sequence) or len(goal) != 2:
-                    raise InputError(f"parameter ~goal: expected [x, y] in metres, got {goal!r}")
-                goal = tuple(_number(name, v) for v in goal)
-            values[name] = goal
-            continue
         value = get(name, action.default)
-        if action.type is float:
-            value = _number(name, value)
-        elif isinstance(action.default, bool):  # a switch (--no-log): a boolean parameter
-            if not isinstance(value, bool):
-                raise InputError(f"parameter ~{name}: expected true or false, got {value!r}")
-        elif value is not None and not isinstance(value, str):
-            raise InputError(f"parameter ~{name}: expected a string, got {value!r}")
-        if action.choices is not None and value not in action.choices:
-            raise InputError(f"parameter ~{name}: expected one of {', '.join(action.choices)}, got {value!r}")
+        if name == "goal":
+            if value is not None:
+                if isinstance(value, str) or not isinstance(value, Sequence) or len(value) != 2:
+                    raise InputError(f"parameter ~goal: expected [x, y] in metres, got {value!r}")
+                value = tuple(_flag_value(name, action, v) for v in value)
+        else:
+            value = _flag_value(name, action, value)
         values[name] = value
     for name, (default, kind, _) in NODE_PARAMETERS.items():
         value = get(name, default)

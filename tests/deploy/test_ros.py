@@ -257,4 +257,4 @@ def test_a_bad_parameter_stops_the_node_with_zero_cmd_vel(ros, tmp_path):
         _kill(node)
     assert rc == 2
     text = (tmp_path / "node.log").read_text()
-    assert "speed must be in (0, 0.3]" in text and "zero cmd_vel: invalid parameters" in text
+    assert "parameter ~speed: must be in (0, 0.3]" in text and "zero cmd_vel: invalid parameters" in text
