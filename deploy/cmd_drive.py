@@ -63,6 +63,9 @@ def add_arguments(parser):
                         help="replan after this fraction of the path, in (0, 1] (default 0.1)")
     parser.add_argument("--goal-tolerance", type=v.POSITIVE, default=0.3, help="metres, > 0 (default 0.3)")
     parser.add_argument("--time-limit", type=v.POSITIVE, default=300.0, help="seconds, > 0 (default 300)")
+    parser.add_argument("--deskew", action="store_true",
+                        help="move each point of a scan from the pose at its own sample time to the scan's pose "
+                             "by the odometry (default off: it did not measurably help in HIL; docs/vehicle.md)")
     add_log_arguments(parser)
     parser.add_argument("--out", metavar="DIR", type=v.OUT_DIR,
                         help="run folder for the log (default runs/drive/<UTC start time>)")
@@ -89,7 +92,7 @@ def run(args) -> int:
     try:
         spec = GridSpec(fov_deg=args.fov_deg, range_m=args.range_m)
         nav = navigator_config(JETRACER, mount[:2], args.goal_tolerance, args.replan_fraction)
-        config = DriveConfig(time_limit_s=args.time_limit, lidar_offset_m=(mount[0], mount[1]))
+        config = DriveConfig(time_limit_s=args.time_limit, lidar_offset_m=(mount[0], mount[1]), deskew=args.deskew)
         lidar_params = RPLidarParams(mount_yaw_rad=math.radians(mount[2]),
                                      reconnect_timeout_s=args.lidar_reconnect_timeout)
     except ValueError as exc:

@@ -4,7 +4,10 @@ Every control tick (50 Hz) it takes the bridge's odometry and the newest whole s
 Navigator (Algorithm 1, replanning every 10% of the path) decide, and sends the command. A scan
 reaches the loop after it was completed, at a later tick, so the loop keeps the last 2 s of
 odometry samples and hands the navigator each new scan with the pose at the scan's own timestamp,
-interpolated between the two samples around it (`pose_at`), not the pose of the tick it arrived in. It
+interpolated between the two samples around it (`pose_at`), not the pose of the tick it arrived in.
+A revolution takes 100 ms, so a turning car sees the world smeared (1 rad/s moves a point 1 m
+away by 10 cm over a revolution): with `deskew` (off by default), each sample is moved from the pose at its own
+time to the pose at the scan's timestamp (`deskew`), when the driver gives the samples' times. It
 fails safe: while the motor link is down or silent it keeps the car stopped (the bridge retries
 the link), a silent LiDAR stops the car after the navigator's scan timeout, and any exception
 or exit sends zero speed and centred steering before it propagates.
@@ -36,6 +39,9 @@ class DriveConfig:
     ready_timeout_s: float = 5.0  # for the motor board's first status frame
     lidar_offset_m: Sequence[float] = (0.06, 0.0)  # the LiDAR's (x, y) in the body frame (rear axle)
     odometry_history_s: float = 2.0  # odometry kept to place a scan at its own timestamp (at least this long)
+    # move each sample to the scan's pose by the odometry (docs/vehicle.md, "De-skewed scans"): off by
+    # default, as it did not measurably help in HIL (docs/benchmarks.md)
+    deskew: bool = False
 
     def __post_init__(self):
         if not self.control_hz > 0 or not self.time_limit_s > 0 or not self.odometry_history_s > 0:
@@ -78,6 +84,34 @@ def pose_at(history: Sequence[OdometrySample], t: float) -> Tuple[float, float, 
                     wrap_angle(sample[3] + f * wrap_angle(later[3] - sample[3])))
         later = sample
     return later[1], later[2], later[3]
+
+
+def poses_at(history: Sequence[OdometrySample], times) -> np.ndarray:
+    """`pose_at` for many times at once: [N, 3] x, y, yaw, the same interpolation and clamping."""
+    if not history:
+        raise ValueError("poses_at needs at least one odometry sample")
+    h = np.asarray(history, dtype=np.float64).reshape(-1, 4)
+    t = np.asarray(times, dtype=np.float64)
+    yaw = np.unwrap(h[:, 3])  # consecutive samples along the shorter arc, as pose_at
+    out = np.stack([np.interp(t, h[:, 0], h[:, 1]), np.interp(t, h[:, 0], h[:, 2]), np.interp(t, h[:, 0], yaw)], 1)
+    out[:, 2] = (out[:, 2] + math.pi) % (2.0 * math.pi) - math.pi  # [-pi, pi), as wrap_angle
+    return out
+
+
+def deskew(points_body: np.ndarray, times, history: Sequence[OdometrySample], t_ref: float) -> np.ndarray:
+    """Points each measured in the body frame of its own time -> the body frame at `t_ref`: every
+    point goes to the odometry frame with the pose at its time and comes back with the pose at
+    `t_ref` (both from the odometry history, `poses_at`)."""
+    pts = np.asarray(points_body, dtype=np.float64).reshape(-1, 2)
+    if not len(pts):
+        return pts
+    own = poses_at(history, times)
+    ref = poses_at(history, [t_ref])[0]
+    c, s = np.cos(own[:, 2]), np.sin(own[:, 2])
+    dx = own[:, 0] + c * pts[:, 0] - s * pts[:, 1] - ref[0]
+    dy = own[:, 1] + s * pts[:, 0] + c * pts[:, 1] - ref[1]
+    cr, sr = math.cos(ref[2]), math.sin(ref[2])
+    return np.stack([cr * dx + sr * dy, -sr * dx + cr * dy], axis=1)
 
 
 def goal_in_odometry_frame(start_pose: Sequence[float], goal_rel: Sequence[float]) -> np.ndarray:
@@ -141,6 +175,9 @@ def drive(bridge, scans, planner, tracker, goal_rel: Sequence[float], config: Dr
             if scan is not None and scan.timestamp != last_scan_time:
                 last_scan_time = scan.timestamp
                 points = scan.points() + offset
+                times = scan.point_times()
+                if config.deskew and times is not None and len(history) >= 2:
+                    points = deskew(points, times, history, scan.timestamp)
                 scan_pose = pose_at(history, scan.timestamp)
                 scan_ages_s.append(history[-1][0] - scan.timestamp)
                 if not history[0][0] <= scan.timestamp <= history[-1][0]:

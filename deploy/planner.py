@@ -134,13 +134,24 @@ def near_table_for(paths, radius: float, clearance: float) -> np.ndarray:
     return _NEAR_TABLES[key]
 
 
+_PATH_SETS = {}
+
+
+def path_set_for(spec, weights, samples: int, inflation: float) -> PathSet:
+    """The PathSet of a geometry, built once in a process (2 s: every planner of the same car shares it)."""
+    key = (spec, weights, samples, inflation)
+    if key not in _PATH_SETS:
+        _PATH_SETS[key] = PathSet(spec, weights, samples, inflation)
+    return _PATH_SETS[key]
+
+
 class Planner:
     """Algorithm 1. `actors` has `probs(grids [N,5,5]) -> [N, 5 actors, 5, 5]`; None: exact planner only."""
 
     def __init__(self, actors=None, config: PlannerConfig = PlannerConfig()):
         self.actors = actors
         self.config = config
-        self.paths = PathSet(config.spec, config.weights, config.samples, config.inflation)
+        self.paths = path_set_for(config.spec, config.weights, config.samples, config.inflation)
         self.stats = PlannerStats()
         # the direct path: six evenly spaced control points on the segment to the goal
         self._line_ctrl = np.linspace(0.0, 1.0, 6)

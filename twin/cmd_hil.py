@@ -3,6 +3,7 @@
   smartbsp hil WORLD [--bridge serial|can] [--models DIR] [--planner smartbsp|exact]
                      [--tracker pure_pursuit|pid] [--speed V] [--max-time T] [--stuck-time T] [--out DIR]
                      [--log FILE | --no-log]
+                     [--fault KIND[@T][:PARAM] ...]
 
 What runs: the vehicle side is exactly what `smartbsp drive` runs on the Jetson (deploy.drive with
 the real motor bridge and the real RPLIDAR driver, the ONNX actors or the exact planner); the
@@ -26,12 +27,40 @@ vehicle side's MCAP log OUT/run.mcap (docs/logs.md); OUT defaults to runs/hil/<w
 Exit status: 0 reached, 1 not reached (or the rig failed),
 2 invalid input. The car always ends stopped: zero speed, centred steering.
 
+--fault injects a fault T seconds into the run (default 1 s; repeatable) where a real one would
+happen: on the emulated devices and their links, on the twin's world, or on the drive process
+(kill-drive runs the drive loop as a `smartbsp drive` process of its own). result.json then lists,
+per fault, when it was injected, when the car noticed, when the twin's wheels reached zero speed
+and whether the car drove on (docs/faults.md has the kinds and the watchdog bounding each):
+{kinds}
+
 WORLD is a world file (.json/.yaml), a generator spec NAME:SEED, or a map_server YAML with
 --start X Y YAW --goal X Y. See docs/twin.md, "Hardware in the loop".
 """
 import logging
 
 log = logging.getLogger("smartbsp.hil")
+
+
+def _fault_lines() -> str:
+    from twin.faults import KINDS
+
+    return "\n".join(f"  {k.name:<17}{(':' + k.param) if k.param else '':<12} {k.what}" for k in KINDS.values())
+
+
+__doc__ = __doc__.replace("{kinds}", _fault_lines())
+
+
+def _fault(text: str):
+    import argparse
+
+    from smartbsp.errors import InputError
+    from twin.faults import parse_fault
+
+    try:
+        return parse_fault(text)
+    except InputError as exc:  # argparse shows this message (its own for a ValueError would hide it)
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def add_arguments(parser) -> None:
@@ -63,6 +92,14 @@ def add_arguments(parser) -> None:
                         help="output folder (default runs/hil/<world name>, made a safe folder name)")
     add_map_world_arguments(parser)
     add_log_arguments(parser)
+    parser.add_argument("--deskew", action="store_true",
+                        help="the drive loop de-skews its scans (default off, as `smartbsp drive`; docs/vehicle.md)")
+    parser.add_argument("--end-when-settled", type=v.POSITIVE, metavar="SECONDS",
+                        help="end the run (as a timeout) SECONDS after every fault has settled: the car stopped "
+                             "and, where the fault goes away, drove again (docs/faults.md)")
+    parser.add_argument("--fault", dest="faults", action="append", type=_fault, default=[],
+                        metavar="KIND[@T][:PARAM]",
+                        help="inject a fault at T s into the run (default 1; repeatable); kinds above")
 
 
 def run(args) -> int:
@@ -73,7 +110,8 @@ def run(args) -> int:
 
     world, source = resolve_world(args.world, args.start, args.goal, args.goal_tolerance, args.time_limit)
     config = HilConfig(bridge=args.bridge, tracker=args.tracker, speed_mps=args.speed, max_time_s=args.max_time,
-                       stuck_time_s=args.stuck_time)
+                       stuck_time_s=args.stuck_time, faults=tuple(args.faults), deskew=args.deskew,
+                       end_when_settled_s=args.end_when_settled)
     out = output_folder(args.out, world, "hil")
     try:
         with sigterm_raises():

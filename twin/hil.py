@@ -30,6 +30,10 @@ every thread and emulator is closed.
 """
 import logging
 import math
+import os
+import signal
+import subprocess
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -46,6 +50,7 @@ from smartbsp.frames import to_child, to_parent, wrap_angle
 from smartbsp.lidar import beam_angles, filter_to_fov
 from smartbsp.vehicle import JETRACER, steer_from_yaw_rate
 from twin.closed_loop import POINT_CELL_M, RunResult, open_run_log, planner_spec, result_models
+from twin.faults import Fault, FaultCampaign, check_faults
 from twin.metrics import footprint_clearances, latency_percentiles_ms, mean_abs_curvature, path_length
 from twin.sim import Twin, TwinConfig
 from twin.timing import Timing
@@ -55,6 +60,7 @@ log = logging.getLogger(__name__)
 
 BRIDGES = ("serial", "can")
 ODOMETRY_RANGE_M = 32.0  # the serial board sends x and y as int16 millimetres
+CAN_SPEED_LIMIT_MPS = 3.0  # BoardStatus.wheel_speed's range (deploy/jetracer_can.dbc)
 
 
 class HilError(RuntimeError):
@@ -75,7 +81,9 @@ class HilConfig:
     board_watchdog_s: float = 1.0  # the emulated board's own watchdog (the real board's host driver: 1 s)
     lidar_watchdog_s: float = 0.5  # the emulated LiDAR pauses when the twin's scan is this old
     startup_timeout_s: float = 10.0  # for the vehicle side to connect and get its first scan
-    lidar_stall_at_s: Optional[float] = None  # fault injection: the twin's scans stop advancing at this run time
+    deskew: bool = False  # the drive loop's de-skewing of scans (deploy.drive.DriveConfig.deskew)
+    faults: Tuple[Fault, ...] = ()  # the fault campaign (twin.faults, docs/faults.md)
+    end_when_settled_s: Optional[float] = None  # end the run (as a timeout) this long after every fault settled
 
     def __post_init__(self):
         if self.bridge not in BRIDGES:
@@ -88,6 +96,7 @@ class HilConfig:
             raise InputError(f"--max-time must be > 0, got {self.max_time_s}")
         if not self.stuck_time_s > 0 or not self.stuck_progress_m > 0:
             raise InputError("--stuck-time and the stuck progress must be > 0")
+        check_faults(self.faults, self.bridge)
 
 
 @dataclass(frozen=True)
@@ -144,6 +153,13 @@ class TwinHardware:
         self._command = (0.0, 0.0, time.monotonic())  # speed, steer, when the board last reported it
         self.board_command = (0.0, 0.0)  # the board's effective command, as it last reported it
         self._last_reported: Optional[Tuple[float, float, float]] = None
+        self._odom_origin = tuple(world.start)  # the board's odometry frame (a board reset moves it)
+        self._encoder: Optional[Tuple[float, Tuple[float, float, float], float]] = None  # CAN: time, pose, carry
+        self.scans_frozen = False  # fault: the twin's scans stop advancing
+        self.board_zero_since: Optional[float] = 0.0  # monotonic time the board's command became zero speed
+        self._applied_zero_since: Optional[float] = 0.0  # twin time the physics began applying a zero speed
+        self.campaign: Optional[FaultCampaign] = None
+        self.lost_time_s = 0.0
         self._state = self._snapshot()
         self._scan = LidarState(self._angles, twin.lidar.scan(self._state.pose), twin.time_s)
         # the run (written by the physics thread only)
@@ -214,26 +230,62 @@ class TwinHardware:
                            wheel_setpoint_left=set_l, wheel_setpoint_right=set_r)
 
     def can_state(self, command: CanBoardCommand, now: float) -> CanBoardState:
-        """EmulatedCanBoard's callback: (speed, steer) straight to the twin; the twin's measured wheel
-        speed and steering angle back (the host integrates its own odometry from them)."""
+        """EmulatedCanBoard's callback: (speed, steer) straight to the twin; the twin's wheel speed
+        and steering angle back (the host integrates its own odometry from them).
+
+        The wheel speed is what the board's encoder measures: the distance the twin's car moved
+        since the previous status frame over the board's own time since then, not the twin's
+        instantaneous speed. On a loaded machine the twin falls behind real time (and gives up the
+        lag, `lost_time_s`); an instantaneous speed integrated over the host's clock would then
+        carry the host's belief ahead of the car by speed x the time lost, and a run that the twin
+        ends short of the goal would read "stuck" (seen in the CAN HIL test: 0.5 m after 5.9 s
+        lost). Distance over time keeps the integral the twin's own path, whatever the lag."""
         self._set_command(command.speed, command.steer)
         s = self._state
-        return CanBoardState(wheel_speed=s.speed, steer_angle=s.steer)
+        speed = s.speed
+        last = self._encoder
+        if last is not None and now > last[0]:
+            x0, y0, yaw0 = last[1]
+            mid = yaw0 + 0.5 * wrap_angle(s.pose[2] - yaw0)
+            moved = (s.pose[0] - x0) * math.cos(mid) + (s.pose[1] - y0) * math.sin(mid) + last[2]
+            speed = max(-CAN_SPEED_LIMIT_MPS, min(CAN_SPEED_LIMIT_MPS, moved / (now - last[0])))
+            carry = moved - speed * (now - last[0])  # beyond the frame's range: reported in the next ones
+        else:
+            carry = 0.0
+        self._encoder = (now, s.pose, carry)
+        return CanBoardState(wheel_speed=speed, steer_angle=s.steer)
 
     def lidar_state(self, now: float) -> LidarState:
         """EmulatedRPLidar's callback: the twin's latest scan (ranges from the LiDAR, body-frame angles)."""
         return self._scan
 
+    def block_goal(self) -> None:
+        """A post appears on the goal, wider than the goal tolerance (the goal cannot be reached)."""
+        from twin.world import Circle
+
+        self.twin.add_obstacles([Circle(tuple(self.world.goal), self.world.goal_tolerance + 0.25)])
+        self.world = self.twin.world
+
+    def reset_odometry(self) -> None:
+        """The serial board rebooted: its odometry restarts from zero at the car's pose now."""
+        self._odom_origin = self._state.pose
+        self._last_reported = None
+
     def _set_command(self, speed: float, steer: float) -> None:
+        now = time.monotonic()
         with self._lock:
-            self._command = (float(speed), float(steer), time.monotonic())
+            self._command = (float(speed), float(steer), now)
+        if speed != 0.0:
+            self.board_zero_since = None
+        elif self.board_zero_since is None:
+            self.board_zero_since = now  # the board's own clock: when its effective command became a stop
         self.board_command = (float(speed), float(steer))
 
     # -- the physics thread -----------------------------------------------------------------------
     def _snapshot(self) -> _State:
         tw = self.twin
         pose = tw.pose()
-        sx, sy, syaw = self.world.start
+        sx, sy, syaw = self._odom_origin
         odom_xy = to_child(np.array([pose[:2]]), (sx, sy, syaw))[0]
         v, _, w = tw.vehicle.velocity()
         return _State(tw.time_s, pose, (float(odom_xy[0]), float(odom_xy[1]), wrap_angle(pose[2] - syaw)), v, w,
@@ -250,34 +302,50 @@ class TwinHardware:
                 if clock() - stamp > cfg.board_watchdog_s + 0.5:  # the board's thread is gone: no stale command
                     speed = steer = 0.0
                 tw.command(speed, steer)
+                if speed != 0.0:
+                    self._applied_zero_since = None
+                elif self._applied_zero_since is None:
+                    self._applied_zero_since = tw.time_s
                 tw.step_control()
                 self._state = state = self._snapshot()
                 if self._begin.is_set() and self.t_start is None:
                     self._start_run(state)
-                stalled = (cfg.lidar_stall_at_s is not None and self.t_start is not None
-                           and state.time_s - self.t_start >= cfg.lidar_stall_at_s)
                 # a fresh scan every control tick, not only on the twin's 10 Hz LiDAR ticks: the live
                 # emulator takes the latest for every batch of samples it sends (its own 10 Hz revolution
                 # on the wall clock), so each sample is at most one control tick old when it goes out
-                if not stalled:
+                if not self.scans_frozen:
                     self._scan = LidarState(self._angles, tw.lidar.scan(state.pose), state.time_s)
                     self.scans_cast += 1
                 if self.t_start is not None and self.outcome is None:
+                    if self.campaign is not None:
+                        self.campaign.tick(self._fault_clock(state))
                     self._judge(state)
                 ahead = (tw.time_s - sim0) - (clock() - wall0)
+                self.max_lag_s = max(self.max_lag_s, -ahead)
                 if ahead > 0.0:
                     self._stop.wait(ahead)
                 elif ahead < -0.1:  # fell behind real time (a loaded machine): carry on from now
-                    self.max_lag_s = max(self.max_lag_s, -ahead)
                     log.warning("HIL: the twin fell %.2f s behind real time", -ahead)
+                    self.lost_time_s += -ahead  # the wheels did not turn in that time (see can_state)
                     sim0, wall0 = tw.time_s, clock()
-                else:
-                    self.max_lag_s = max(self.max_lag_s, -ahead)
         except BaseException as exc:  # noqa: BLE001 - re-raised by the supervisor
             self.error = exc
             log.error("HIL twin physics failed: %r", exc)
         finally:
             self.finished.set()
+
+    def _fault_clock(self, state: _State):
+        """What the fault campaign reads at a tick: real time (the emulators' clock) since the run
+        began, and the wheels' state. `board_stopped_s`: when the board's command became a stop
+        (None while it drives); `braking_s`: how long the twin's physics have applied that stop
+        and `stopped`: whether the wheels are at rest (twin time: on a loaded machine the twin
+        lags real time, and the braking is the twin's physics, not the wall clock's)."""
+        from twin.faults import Tick
+
+        zero = self.board_zero_since
+        braking = None if self._applied_zero_since is None else state.time_s - self._applied_zero_since
+        return Tick(time.monotonic() - self.wall_start, None if zero is None else zero - self.wall_start,
+                    braking, state.speed)
 
     def _start_run(self, state: _State) -> None:
         self.t_start = state.time_s
@@ -305,8 +373,13 @@ class TwinHardware:
                 self._best = (dist, t)
             elif t - best_t >= cfg.stuck_time_s:
                 outcome = "stuck"
-            if outcome is None and time.monotonic() - self.wall_start >= self.limit_s:
+            wall = time.monotonic() - self.wall_start
+            if outcome is None and wall >= self.limit_s:
                 outcome = "timeout"
+            elif outcome is None and cfg.end_when_settled_s is not None and self.campaign is not None:
+                settled = self.campaign.settled_s()
+                if settled is not None and wall >= settled + cfg.end_when_settled_s:
+                    outcome = "timeout"  # the faults' story is told: cut the run as --max-time would
         if outcome is not None:
             self.outcome = outcome
             self.wall_end = time.monotonic()
@@ -378,6 +451,7 @@ class VehicleSide(threading.Thread):
         self.error: Optional[BaseException] = None
         self.bridge = None
         self.scans = None
+        self.startup_extra_s = 0.0
         self._ended_at: Optional[float] = None
 
     def end(self) -> None:
@@ -416,6 +490,128 @@ class VehicleSide(threading.Thread):
                 log.error("HIL vehicle side failed: %r", exc)
 
 
+class VehicleProcess:
+    """`smartbsp drive` in a process of its own, on the emulators' ports, for the faults that kill
+    it (SIGKILL: no last stop, no closing of the ports; only the board's watchdog can stop the car).
+    The same interface as VehicleSide, without the planner's record (replans, paths, points)."""
+
+    def __init__(self, bridge_spec: str, lidar_spec: str, planner: str, models: Optional[str], config: HilConfig,
+                 goal_rel, world: World, time_limit_s: float, on_ready):
+        spec = planner_spec(world)
+        self.command = [sys.executable, "-m", "smartbsp.cli", "drive", "--bridge", bridge_spec, "--lidar", lidar_spec,
+                        "--goal", repr(goal_rel[0]), repr(goal_rel[1]), "--planner", planner,
+                        "--tracker", config.tracker, "--speed", repr(config.speed_mps),
+                        "--fov-deg", repr(spec.fov_deg), "--range-m", repr(spec.range_m),
+                        "--goal-tolerance", repr(world.goal_tolerance), "--time-limit", repr(time_limit_s),
+                        "--no-log"]  # it is killed: a run log would be cut off mid-record anyway
+        if models:
+            self.command += ["--models", models]
+        if config.deskew:
+            self.command.append("--deskew")
+        self.on_ready = on_ready
+        self.ready = threading.Event()
+        self.result = None
+        self.error: Optional[BaseException] = None
+        self.bridge = self.scans = None
+        self.killed = False
+        self.startup_extra_s = 30.0  # a fresh interpreter imports onnxruntime, pyserial, python-can...
+        self.proc: Optional[subprocess.Popen] = None
+        self._reader: Optional[threading.Thread] = None
+
+    def start(self) -> None:
+        self.proc = subprocess.Popen(self.command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.PIPE, text=True)
+        self._reader = threading.Thread(target=self._read_log, name="hil drive process log", daemon=True)
+        self._reader.start()
+
+    def _read_log(self) -> None:
+        for line in self.proc.stderr:  # the drive's own log; it says when it starts driving
+            log.debug("drive process: %s", line.rstrip())
+            if not self.ready.is_set() and "driving to" in line:
+                self.ready.set()
+                self.on_ready()
+
+    def is_alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def kill(self) -> None:
+        if self.is_alive():
+            self.killed = True  # first: the supervisor must not take the death for the drive ending on its own
+            self.proc.send_signal(signal.SIGKILL)
+            log.info("HIL: drive process %d killed with SIGKILL", self.proc.pid)
+
+    def end(self) -> None:
+        if self.is_alive():
+            self.proc.send_signal(signal.SIGTERM)  # `smartbsp drive` stops the car and exits
+
+    def join(self, timeout: float) -> None:
+        if self.proc is None:
+            return
+        try:
+            self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        if self._reader is not None:
+            self._reader.join(1.0)
+
+
+class _FaultRig:
+    """What the fault campaign acts on and watches: the emulators' fault hooks, the twin, the
+    vehicle side. Called from the physics thread."""
+
+    def __init__(self, hw: TwinHardware, emulators: "_Emulators", vehicle):
+        self.hw, self.emulators, self.vehicle = hw, emulators, vehicle
+
+    def board_watchdog_trips(self) -> int:
+        return int(self.emulators.board.watchdog_trips)
+
+    def host_resets_seen(self) -> int:
+        """Board resets the car's bridge noticed (serial: its odometry jumped)."""
+        bridge = self.vehicle.bridge
+        return int(bridge.counters.get("board_resets", 0)) if bridge is not None else 0
+
+    def host_holding(self) -> bool:
+        """The car's bridge is holding it stopped (its last frame was not a drive command)."""
+        bridge = self.vehicle.bridge
+        sent = bridge.last_sent if bridge is not None else None
+        return sent is not None and sent.reason != "command"
+
+    def inject(self, fault: Fault, on: bool) -> None:
+        em, hw, kind, value = self.emulators, self.hw, fault.kind, fault.value
+        motor_link = em.board_link if em.board_link is not None else em.board_bus
+        if kind == "lidar-silent":
+            em.lidar_link.silent = on
+        elif kind == "lidar-unplug":
+            em.lidar_link.unplug() if on else em.lidar_link.replug()
+        elif kind == "lidar-nan":
+            em.lidar.no_returns = on
+        elif kind == "lidar-stale":
+            hw.scans_frozen = on
+        elif kind == "board-silent":
+            em.board.silent = on
+        elif kind == "board-reset":
+            if on:
+                em.board.reset(value)
+        elif kind == "serial-corrupt":
+            em.board_link.corrupt_rate = value if on else 0.0
+        elif kind in ("serial-drop", "can-drop"):
+            motor_link.drop_rate = value if on else 0.0
+        elif kind == "latency":
+            motor_link.latency_s = value if on else 0.0
+        elif kind == "can-bus-off":
+            em.board_bus.bus_off = on
+        elif kind == "kill-drive":
+            if on:
+                self.vehicle.kill()
+        elif kind == "goal-unreachable":
+            if on:
+                hw.block_goal()
+        else:  # pragma: no cover - twin.faults.KINDS and this list go together
+            raise ValueError(f"no injector for fault {kind!r}")
+        log.info("HIL fault %s %s", fault, "injected" if on else "cleared")
+
+
 # ---------------------------------------------------------------------------------------------
 # The emulators
 
@@ -424,7 +620,7 @@ def serial_board_emulator(hw: TwinHardware, link, watchdog_s: float):
     """The twin as the JetRacer's serial board on ``link`` (not started)."""
     from deploy.emulators import EmulatedJetRacerBoard
 
-    return EmulatedJetRacerBoard(link, hw.board_state, watchdog_s=watchdog_s)
+    return EmulatedJetRacerBoard(link, hw.board_state, watchdog_s=watchdog_s, on_reset=hw.reset_odometry)
 
 
 def can_board_emulator(hw: TwinHardware, bus, watchdog_s: float):
@@ -447,30 +643,39 @@ def lidar_emulator(hw: TwinHardware, link, watchdog_s: float):
 class _Emulators:
     """The emulated board (serial or CAN) and RPLIDAR, started, with the specs the car opens."""
 
-    def __init__(self, hw: TwinHardware, config: HilConfig):
-        from deploy.emulators import PtyLink
+    def __init__(self, hw: TwinHardware, config: HilConfig, seed: int = 0):
+        import tempfile
+
+        from deploy.emulators import FaultyLink, PtyLink
 
         self.devices: List[Any] = []  # closed in reverse order
         self.buses: List[Any] = []
         self.board = None
+        self.board_link = self.board_bus = None  # the motor link's fault hooks (FaultyLink / FaultyBus)
+        # stable port names (like udev's /dev/serial/by-id links), so an unplugged port comes back as itself
+        self._dir = tempfile.TemporaryDirectory(prefix="smartbsp-hil-")
         try:
             if config.bridge == "serial":
-                self.board = self._add(serial_board_emulator(hw, PtyLink(), config.board_watchdog_s))
+                self.board_link = FaultyLink(PtyLink(os.path.join(self._dir.name, "ttyACM0")), seed=seed)
+                self.board = self._add(serial_board_emulator(hw, self.board_link, config.board_watchdog_s))
                 self.bridge_spec = "serial://" + self.board.url
             else:
                 import can
 
                 from deploy.emulators import SlcanTcpPeer
+                from deploy.emulators.can_board import FaultyBus
 
                 channel = f"smartbsp-hil-{id(self)}-{time.monotonic_ns()}"
                 board_bus = can.Bus(interface="virtual", channel=channel)
                 self.buses.append(board_bus)
                 peer_bus = can.Bus(interface="virtual", channel=channel)
                 self.buses.append(peer_bus)
-                self.board = self._add(can_board_emulator(hw, board_bus, config.board_watchdog_s))
+                self.board_bus = FaultyBus(board_bus, seed=seed)
+                self.board = self._add(can_board_emulator(hw, self.board_bus, config.board_watchdog_s))
                 peer = self._add(SlcanTcpPeer(peer_bus))
                 self.bridge_spec = "can:slcan:" + peer.url  # a USB-CAN adapter on the loopback
-            self.lidar = self._add(lidar_emulator(hw, PtyLink(), config.lidar_watchdog_s))
+            self.lidar_link = FaultyLink(PtyLink(os.path.join(self._dir.name, "ttyUSB0")), seed=seed + 1)
+            self.lidar = self._add(lidar_emulator(hw, self.lidar_link, config.lidar_watchdog_s))
             self.lidar_spec = "rplidar://" + self.lidar.url
         except BaseException:
             self.close()
@@ -503,6 +708,7 @@ class _Emulators:
         for bus in self.buses:
             bus.shutdown()
         self.buses = []
+        self._dir.cleanup()
         if errors:
             raise HilError(f"HIL emulator failed: {errors[0]}") from errors[0]
 
@@ -547,21 +753,28 @@ def hil_run(world: World, models: Optional[str] = None, planner: str = "smartbsp
                               odometry_start=world.start)
     emulators = vehicle = None
     wall_launch = time.monotonic()
-    extras: Dict[str, Any] = {"mode": "hil", "bridge": config.bridge}
+    extras: Dict[str, Any] = {"mode": "hil", "bridge": config.bridge, "deskew": config.deskew}
     failed = True
     try:
         hw.start()
-        emulators = _Emulators(hw, config)
+        emulators = _Emulators(hw, config, seed)
         extras.update({"bridge_spec": emulators.bridge_spec, "lidar_spec": emulators.lidar_spec})
         log.info("HIL: vehicle side = smartbsp drive --bridge %s --lidar %s --goal %.2f %.2f --planner %s "
                  "--tracker %s", emulators.bridge_spec, emulators.lidar_spec, goal_rel[0], goal_rel[1], planner,
                  config.tracker)
-        vehicle = VehicleSide(
-            emulators.bridge_spec, emulators.lidar_spec, rec, tracker, goal_rel,
-            DriveConfig(time_limit_s=hw.limit_s + 30.0, ready_timeout_s=config.startup_timeout_s,
-                        lidar_offset_m=mount),
-            navigator_config(JETRACER, mount, world.goal_tolerance),
-            hw.begin_run, config.startup_timeout_s, runlog)
+        if any(f.kind == "kill-drive" for f in config.faults):  # SIGKILL needs a process of its own
+            vehicle = VehicleProcess(emulators.bridge_spec, emulators.lidar_spec, planner, models, config, goal_rel,
+                                     world, hw.limit_s + 30.0, hw.begin_run)
+        else:
+            vehicle = VehicleSide(
+                emulators.bridge_spec, emulators.lidar_spec, rec, tracker, goal_rel,
+                DriveConfig(time_limit_s=hw.limit_s + 30.0, ready_timeout_s=config.startup_timeout_s,
+                            lidar_offset_m=mount, deskew=config.deskew),
+                navigator_config(JETRACER, mount, world.goal_tolerance),
+                hw.begin_run, config.startup_timeout_s, runlog)
+        extras["drive_process"] = isinstance(vehicle, VehicleProcess)
+        if config.faults:
+            hw.campaign = FaultCampaign(config.faults, _FaultRig(hw, emulators, vehicle))
         vehicle.start()
         _supervise(hw, vehicle, config, wall_launch)
         extras["startup_s"] = round(hw.wall_start - wall_launch, 3)
@@ -583,9 +796,10 @@ def hil_run(world: World, models: Optional[str] = None, planner: str = "smartbsp
 def _supervise(hw: TwinHardware, vehicle: VehicleSide, config: HilConfig, wall_launch: float) -> None:
     """Wait for the twin's verdict; end the run early when the vehicle side stops on its own."""
     while not hw.finished.wait(0.02):
-        if hw.t_start is None and time.monotonic() - wall_launch > config.startup_timeout_s + 5.0:
+        allowed = config.startup_timeout_s + 5.0 + vehicle.startup_extra_s
+        if hw.t_start is None and time.monotonic() - wall_launch > allowed:
             raise HilError(f"HIL: the vehicle side did not come up within {config.startup_timeout_s:.0f} s")
-        if not vehicle.is_alive():
+        if not vehicle.is_alive() and not getattr(vehicle, "killed", False):
             if not vehicle.ready.is_set():
                 raise HilError(f"HIL: the vehicle side failed to start: {vehicle.error!r}") from vehicle.error
             hw.finish()  # drove to its own idea of the goal, or failed: the truth decides at the next tick
@@ -654,14 +868,14 @@ def _result(world, world_file, planner, models, config, seed, hw: TwinHardware, 
         plan_latency_ms=latency_percentiles_ms(rec.latencies_s),
         safety_stops=stats.safety_stops, blocked=stats.by_source["blocked"],
         sources={s: int(stats.by_source[s]) for s in SOURCES}, final_distance_m=final_dist,
-        trajectory=traj, observed_points=pts, planned_paths=tuple(rec.world_paths), world_data=world,
+        trajectory=traj, observed_points=pts, planned_paths=tuple(rec.world_paths), world_data=hw.world,
         last_source=rec.last_source, recoveries=drive_result.recoveries if drive_result is not None else 0)
     odo = vehicle.bridge.odometry if vehicle.bridge is not None else None
     if odo is not None and len(traj):
         believed = to_parent(np.array([[odo.x, odo.y]]), world.start)[0]
         extras["odometry_error_m"] = round(float(math.hypot(believed[0] - x, believed[1] - y)), 4)
     extras.update({
-        "drive_outcome": ("error" if vehicle.error is not None else
+        "drive_outcome": ("killed" if getattr(vehicle, "killed", False) else "error" if vehicle.error is not None else
                           drive_result.outcome if drive_result is not None and drive_result.time_s < 1e8 else "ended"),
         "vehicle_error": repr(vehicle.error) if vehicle.error is not None else None,
         "link_outage_ticks": drive_result.link_outage_ticks if drive_result is not None else None,
@@ -671,8 +885,8 @@ def _result(world, world_file, planner, models, config, seed, hw: TwinHardware, 
         "max_lag_s": round(hw.max_lag_s, 3),
         "scans_cast": hw.scans_cast,
     })
-    if config.lidar_stall_at_s is not None:
-        extras["lidar_stall_at_s"] = config.lidar_stall_at_s
+    extras["lost_time_s"] = round(hw.lost_time_s, 3)
+    extras["faults"] = hw.campaign.to_json(hw.outcome) if hw.campaign is not None else []
     return HilResult(run, extras)
 
 

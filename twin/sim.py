@@ -145,6 +145,18 @@ class Twin:
         self.watch_contacts = False  # check for obstacle contacts after every physics step
         self._contact_seen = False
 
+    def add_obstacles(self, obstacles: Sequence) -> None:
+        """Obstacles that appear mid-run (a door closing, a box put down): their bodies, collision
+        filters and geometry (clearance) join the world's. `self.world` becomes the world with them."""
+        import dataclasses
+
+        added = dataclasses.replace(self.world, obstacles=tuple(obstacles))
+        self.world = dataclasses.replace(self.world, obstacles=tuple(self.world.obstacles) + tuple(obstacles))
+        self.obstacle_ids += build_obstacles(self.client, added, self.config.obstacle_height_m)
+        self._obstacle_set = frozenset(self.obstacle_ids)
+        self.geometry = WorldGeometry(self.world)
+        self._set_collision_filters()
+
     def _set_collision_filters(self) -> None:
         c, body = self.client, self.vehicle.body_id
         # The diffdrive robot's ball casters are part of its chassis and may touch the ground, and

@@ -24,6 +24,13 @@ FAULT_SIGNALS = ("fault_watchdog", "fault_overcurrent", "fault_undervoltage", "f
 HEARTBEAT_STATES = {"init": 0, "driving": 1, "stopped": 2, "fault": 3}
 
 
+# A send that has not gone out after this long is a lost link. Not less: pyserial's socket:// write
+# (slcan over TCP) raises "Write timeout" when its timeout has expired by the time the bytes are
+# out, so on a loaded machine a thread descheduled for 50 ms turned a frame sent in full into a
+# lost link, a reconnect and (before CanOdometry.restart) a pose back at zero (docs/faults.md)
+SEND_TIMEOUT_S = 0.25
+
+
 def load_dbc(path: Optional[str] = None):
     """The cantools database of the JetRacer CAN messages."""
     import cantools
@@ -53,6 +60,12 @@ class CanOdometry:
     def reset(self) -> None:
         self.x = self.y = self.yaw = 0.0
         self._t = None  # type: Optional[float]
+
+    def restart(self) -> None:
+        """A new link: the next frame starts integrating afresh (the gap is not integrated); the
+        pose carries on. Zeroing it would put the car back at its start in its own belief, and it
+        would drive the whole way to the goal again (seen in HIL after one slcan write timeout)."""
+        self._t = None
 
     def update(self, speed: float, steer: float, t: float) -> Odometry:
         w = speed * math.tan(steer) / self.wheelbase_m
@@ -110,7 +123,7 @@ class CanBridge(MotorBridge):
             bus.shutdown()
 
     def _odometry_reset(self) -> None:
-        self._odom.reset()
+        self._odom.restart()
 
     def _send(self, message, data: dict) -> None:
         import can
@@ -120,7 +133,7 @@ class CanBridge(MotorBridge):
             raise BridgeDisconnectedError(f"{self.name}: bus is closed")
         frame = can.Message(arbitration_id=message.frame_id, data=message.encode(data), is_extended_id=False)
         try:
-            bus.send(frame, timeout=0.05)
+            bus.send(frame, timeout=SEND_TIMEOUT_S)
         except (can.CanError, OSError) as exc:
             raise BridgeDisconnectedError(f"{self.name}: send {message.name} failed: {exc}") from exc
 

@@ -6,9 +6,10 @@ Opens any pyserial URL: a device (``/dev/ttyACM0``), ``loop://``, ``socket://127
 import collections
 import dataclasses
 import logging
+import math
 import queue
 import time
-from typing import Callable, Optional
+from typing import Callable, Optional, Tuple
 
 from smartbsp.vehicle import VehicleParams
 
@@ -38,17 +39,43 @@ class StatusOdometry:
     d_yaw over the frames received in the last ``window_s`` divided by the host time they span (the
     published ROS driver divides each increment by the host time since the previous frame, which
     breaks when the USB stack delivers several frames at once). The first frame gives v = 0.
+
+    The board's pose restarts from zero when the board resets (a brown-out, its reset button) and
+    wraps at the int16 millimetre range (32.767 m). Either shows as a jump no car can make between
+    two frames (``max_jump_m`` plus ``max_speed_mps`` times the time between them): the pose is
+    then rebased (``resets`` counts them), so the host's pose stays continuous and the goal stays
+    where it was, instead of the car setting off towards it again from a pose that is not its own.
     """
 
-    def __init__(self, window_s: float = 0.1):
+    def __init__(self, window_s: float = 0.1, max_speed_mps: float = 0.36, max_jump_m: float = 0.05,
+                 max_yaw_rate_radps: float = 6.0):
         self.window_s = window_s
+        self.max_speed_mps, self.max_jump_m, self.max_yaw_rate_radps = max_speed_mps, max_jump_m, max_yaw_rate_radps
         self._hist = collections.deque()  # type: Deque[Tuple[float, float, float]]
         self._v = 0.0
         self._w = 0.0
+        self.resets = 0
+        self._offset = (0.0, 0.0, 0.0)  # the host's pose of the board's odometry origin
+        self._last = None  # type: Optional[Tuple[float, float, float, float, Odometry]]  # t, board pose, host
 
     def reset(self) -> None:
+        """A new link: forget the speeds (the board's pose, and the rebasing, carry on)."""
         self._hist.clear()
         self._v = self._w = 0.0
+
+    def _host_pose(self, bx: float, by: float, byaw: float) -> Tuple[float, float, float]:
+        ox, oy, oyaw = self._offset
+        c, s = math.cos(oyaw), math.sin(oyaw)
+        return ox + c * bx - s * by, oy + s * bx + c * by, math.atan2(math.sin(oyaw + byaw), math.cos(oyaw + byaw))
+
+    def _jumped(self, status: BoardStatus, t: float) -> bool:
+        if self._last is None:
+            return False
+        lt, lx, ly, lyaw, _ = self._last
+        dt = max(0.0, t - lt)
+        dyaw = abs(math.atan2(math.sin(status.yaw - lyaw), math.cos(status.yaw - lyaw)))
+        return (math.hypot(status.x - lx, status.y - ly) > self.max_jump_m + self.max_speed_mps * dt
+                or dyaw > 0.5 + self.max_yaw_rate_radps * dt)
 
     def update(self, status: BoardStatus, t: float) -> Odometry:
         hist = self._hist
@@ -59,7 +86,18 @@ class StatusOdometry:
         if len(hist) >= 2 and span > 1e-4:
             self._v = sum(h[1] for h in list(hist)[1:]) / span
             self._w = sum(h[2] for h in list(hist)[1:]) / span
-        return Odometry(status.x, status.y, status.yaw, self._v, self._w, t)
+        if self._jumped(status, t):
+            host = self._last[4]  # the board starts again from where the host last knew the car was
+            oyaw = host.yaw - status.yaw
+            c, s = math.cos(oyaw), math.sin(oyaw)
+            self._offset = (host.x - (c * status.x - s * status.y), host.y - (s * status.x + c * status.y), oyaw)
+            self.resets += 1
+            log.warning("motor board odometry jumped from (%.2f, %.2f) to (%.2f, %.2f) m: the board reset (or its "
+                        "int16 range wrapped); pose rebased", self._last[1], self._last[2], status.x, status.y)
+        x, y, yaw = self._host_pose(status.x, status.y, status.yaw)
+        odometry = Odometry(x, y, yaw, self._v, self._w, t)
+        self._last = (t, status.x, status.y, status.yaw, odometry)
+        return odometry
 
 
 class SerialBridge(MotorBridge):
@@ -87,7 +125,9 @@ class SerialBridge(MotorBridge):
         self.statuses = 0
         self.unexpected_frames = 0
         self._ser = None
-        self._odom = StatusOdometry(self.params.odometry_window_s)
+        # a jump: beyond 1.2 times the top speed the bridge lets the car drive at (wheel slip, a push)
+        self._odom = StatusOdometry(self.params.odometry_window_s, max_speed_mps=1.2 * self.vehicle.max_speed_mps)
+        self.counters["board_resets"] = 0
         self._latest_status = None  # type: Optional[BoardStatus]
         self._extra = queue.Queue()  # type: queue.Queue
         self.calibration = calibration or BoardCalibration()
@@ -176,4 +216,8 @@ class SerialBridge(MotorBridge):
             status = decode_status(frame.payload)
             self._latest_status = status
             self.statuses += 1
+            resets = self._odom.resets
             self._on_odometry(self._odom.update(status, now))
+            if self._odom.resets != resets:
+                self.counters["board_resets"] += 1
+                self._on_link_up()  # a reset board lost its calibration: send it again

@@ -7,11 +7,12 @@
 
 Each takes its state from a callback and enforces its own watchdog. The serial ones talk over a
 :class:`PtyLink` (a pseudo-terminal, optionally behind a stable symlink), a :class:`TcpLink`
-(``socket://127.0.0.1:PORT`` for pyserial) or a :class:`SerialUrlLink` (any pyserial URL).
+(``socket://127.0.0.1:PORT`` for pyserial) or a :class:`SerialUrlLink` (any pyserial URL), and a
+:class:`FaultyLink` around any of them injects faults (silence, corruption, drops, latency).
 """
 from .can_board import CanBoardCommand, CanBoardState, EmulatedCanBoard, SlcanTcpPeer, follow_command
 from .jetracer_board import BoardCommand, EmulatedJetRacerBoard, KinematicBoardModel
-from .links import ByteLink, PtyLink, SerialUrlLink, TcpLink
+from .links import ByteLink, FaultyLink, PtyLink, SerialUrlLink, TcpLink
 from .rplidar import EmulatedRPLidar, LidarState
 
 __all__ = [
@@ -24,6 +25,7 @@ __all__ = [
     "ByteLink",
     "EmulatedJetRacerBoard",
     "EmulatedRPLidar",
+    "FaultyLink",
     "KinematicBoardModel",
     "LidarState",
     "PtyLink",

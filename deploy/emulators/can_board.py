@@ -11,6 +11,7 @@ frames to and from a python-can bus. ``python -m deploy.emulators.can_board`` ru
 process of their own and prints the port.
 """
 import argparse
+import collections
 import logging
 import select
 import socket
@@ -57,9 +58,13 @@ class EmulatedCanBoard(EmulatedDevice):
         watchdog_s: float = 1.0,
         dbc_path: Optional[str] = None,
         clock: Callable[[], float] = time.monotonic,
+        on_reset: Optional[Callable[[], None]] = None,
     ):
         super().__init__()
         self.bus = bus
+        self.on_reset = on_reset
+        self.resets = 0
+        self._booting_until = -float("inf")
         self.state_fn = follow_command if state_fn is None else state_fn
         self.watchdog_s = watchdog_s
         self._clock = clock
@@ -79,6 +84,18 @@ class EmulatedCanBoard(EmulatedDevice):
         self._tripped = True
         self._seq_fault = False
         self._expect = None  # type: Optional[int]
+
+    def reset(self, boot_s: float = 0.3) -> None:
+        """Reboot now: the command is lost (the wheels stop), the counters restart, nothing is read
+        or sent for ``boot_s``; ``on_reset`` restarts the state callback's own state."""
+        self._last = CanBoardCommand()
+        self._tripped = True
+        self._expect = None
+        self._booting_until = self._clock() + boot_s
+        self.resets += 1
+        if self.on_reset is not None:
+            self.on_reset()
+        log.info("emulated CAN board: reset (booting for %.2f s)", boot_s)
 
     @property
     def command(self) -> CanBoardCommand:
@@ -121,8 +138,10 @@ class EmulatedCanBoard(EmulatedDevice):
             while not self._stop.is_set():
                 msg = self.bus.recv(timeout=0.005)
                 now = self._clock()
+                booting = now < self._booting_until
                 while msg is not None:
-                    self._handle(msg, now)
+                    if not booting:  # a rebooting controller hears nothing
+                        self._handle(msg, now)
                     msg = self.bus.recv(timeout=0)
                 if not self._tripped and now - self._last.stamp > self.watchdog_s:
                     self._tripped = True
@@ -142,18 +161,76 @@ class EmulatedCanBoard(EmulatedDevice):
                     data = {"wheel_speed": state.wheel_speed, "steer_angle": state.steer_angle,
                             "counter": status_counter}
                     data.update({name: int(name in faults) for name in FAULT_SIGNALS})
-                    if not self.silent:
+                    if not self.silent and not booting:
                         self._send(self._status, data)
                     status_counter = (status_counter + 1) & 0xFF
                 if now >= next_hb:
                     next_hb = max(next_hb + 0.1, now)
                     state = "stopped" if self.command.watchdog else "driving"
-                    if not self.silent:
+                    if not self.silent and not booting:
                         self._send(self._hb, {"state": HEARTBEAT_STATES[state], "counter": hb_counter})
                     hb_counter = (hb_counter + 1) & 0xFF
         except BaseException as exc:  # noqa: BLE001 - re-raised by close()
             self.error = exc
             log.error("emulated CAN board failed: %r", exc)
+
+
+class FaultyBus:
+    """A python-can bus with faults switched on and off while it runs (the HIL fault campaign):
+    ``drop_rate`` loses each frame, either way, with this probability; ``latency_s`` holds frames
+    either way back this long; ``bus_off`` loses every frame (the controller left the bus after
+    too many errors, until it recovers). Wrap the board's bus with it; ``seed`` makes the drops
+    repeatable for the same sequence of frames."""
+
+    def __init__(self, bus, seed: int = 0, clock: Callable[[], float] = time.monotonic):
+        import random
+
+        self.bus = bus
+        self.drop_rate = 0.0
+        self.latency_s = 0.0
+        self.bus_off = False
+        self.counters = {"frames_dropped": 0}
+        self._rng = random.Random(seed)
+        self._clock = clock
+        self._out = collections.deque()  # (due, message) onto the bus
+        self._in = collections.deque()  # (due, message) from the bus
+
+    def _lost(self) -> bool:
+        lost = self.bus_off or (self.drop_rate > 0.0 and self._rng.random() < self.drop_rate)
+        self.counters["frames_dropped"] += int(lost)
+        return lost
+
+    def _flush(self) -> None:
+        now = self._clock()
+        while self._out and self._out[0][0] <= now:
+            self.bus.send(self._out.popleft()[1])
+
+    def send(self, msg, timeout=None) -> None:
+        self._flush()
+        if self._lost():
+            return
+        if self.latency_s > 0.0 or self._out:
+            self._out.append((self._clock() + self.latency_s, msg))
+        else:
+            self.bus.send(msg, timeout)
+
+    def recv(self, timeout=None):
+        """A frame, or None: after ``timeout`` s, or sooner when the one that came was lost."""
+        self._flush()
+        wait = timeout or 0.0
+        if self._in:
+            wait = min(wait, max(0.0, self._in[0][0] - self._clock()))
+        msg = self.bus.recv(timeout=wait)
+        if msg is not None and not self._lost():
+            if self.latency_s <= 0.0 and not self._in:
+                return msg
+            self._in.append((self._clock() + self.latency_s, msg))
+        if self._in and self._in[0][0] <= self._clock():
+            return self._in.popleft()[1]
+        return None
+
+    def shutdown(self) -> None:
+        self.bus.shutdown()
 
 
 class SlcanTcpPeer(EmulatedDevice):

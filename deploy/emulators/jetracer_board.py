@@ -94,8 +94,10 @@ class EmulatedJetRacerBoard(EmulatedDevice):
     """The board's side of the serial line. ``start()`` (or ``with``) runs it in a thread.
 
     Test hooks: ``silent`` (stop sending status while still obeying commands), ``inject(bytes)``
-    (garbage on the line), ``link.unplug()/replug()`` (a port that disappears). Received frames
-    are kept in ``velocity_log`` (bounded) with their arrival time."""
+    (garbage on the line), ``reset(boot_s)`` (the board reboots: wheels stopped at once, deaf and
+    silent for ``boot_s``, then status again with the odometry restarted through ``on_reset``),
+    ``link.unplug()/replug()`` (a port that disappears). Received frames are kept in
+    ``velocity_log`` (bounded) with their arrival time."""
 
     device_name = "emulated JetRacer board"
 
@@ -107,6 +109,7 @@ class EmulatedJetRacerBoard(EmulatedDevice):
         status_period_s: float = 0.02,
         clock: Callable[[], float] = time.monotonic,
         log_size: int = 10000,
+        on_reset: Optional[Callable[[], None]] = None,
     ):
         super().__init__()
         if not watchdog_s > 0 or not status_period_s > 0:
@@ -130,6 +133,21 @@ class EmulatedJetRacerBoard(EmulatedDevice):
         self._tripped = True
         self._lock = threading.Lock()
         self._pending = bytearray()
+        self.on_reset = on_reset
+        self.resets = 0
+        self._booting_until = -math.inf
+
+    def reset(self, boot_s: float = 0.3) -> None:
+        """Reboot now: the command and the decoder's state are lost (the wheels stop), nothing is
+        read or sent for ``boot_s``, and the odometry restarts from zero (``on_reset``)."""
+        self._last = BoardCommand()
+        self._tripped = True
+        self.decoder = FrameDecoder()
+        self._booting_until = self._clock() + boot_s
+        self.resets += 1
+        if self.on_reset is not None:
+            self.on_reset()
+        log.info("emulated board: reset (booting for %.2f s)", boot_s)
 
     def _release(self) -> None:
         self.link.close()
@@ -188,7 +206,8 @@ class EmulatedJetRacerBoard(EmulatedDevice):
                 now = self._clock()
                 data = self.link.read(4096, max(0.0, min(next_status - now, 0.01)))
                 now = self._clock()
-                if data:
+                booting = now < self._booting_until
+                if data and not booting:
                     for frame in self.decoder.feed(data):
                         self._handle(frame, now)
                 if not self._tripped and now - self._last.stamp > self.watchdog_s:
@@ -203,10 +222,10 @@ class EmulatedJetRacerBoard(EmulatedDevice):
                     with self._lock:
                         out = bytes(self._pending)
                         self._pending.clear()
-                    if not self.silent:
+                    if not self.silent and not booting:
                         out += encode_status(status)
                         self.status_sent += 1
-                    if out:
+                    if out and not booting:
                         self.link.write(out)
         except BaseException as exc:  # noqa: BLE001 - stored and re-raised by close()
             self.error = exc

@@ -5,6 +5,7 @@ side sees an I/O error, and (for :class:`PtyLink` with a ``link_path``, like a u
 ``/dev/serial/by-id/...``, and for :class:`TcpLink`) the same name works again after the replug.
 Writes never block: bytes written while nobody listens are dropped, as on a real UART.
 """
+import collections
 import errno
 import logging
 import os
@@ -270,3 +271,100 @@ class SerialUrlLink(ByteLink):
 
     def close(self) -> None:
         self.unplug()
+
+
+class FaultyLink(ByteLink):
+    """Another link with faults that can be switched on and off while the device runs (the HIL
+    fault campaign, docs/faults.md). Each fault acts on the bytes as a bad cable or adapter would:
+
+    - ``silent``: the device's writes are dropped (it still reads: a broken TX line);
+    - ``corrupt_rate``: each byte, either way, is replaced by a different random byte with this
+      probability (line noise);
+    - ``drop_rate``: each write of the device (an emulator writes a whole frame, or a batch of
+      frames, at a time) and each chunk read from the host is lost with this probability;
+    - ``latency_s``: bytes either way are held back this long (a slow USB hub, a busy adapter);
+    - ``unplug()``/``replug()``: the wrapped link's own.
+
+    ``seed`` makes the random faults repeatable for the same sequence of reads and writes."""
+
+    def __init__(self, inner: ByteLink, seed: int = 0, clock=None):
+        import random
+        import time
+
+        self.inner = inner
+        self.silent = False
+        self.corrupt_rate = 0.0
+        self.drop_rate = 0.0
+        self.latency_s = 0.0
+        self.counters = {"bytes_corrupted": 0, "chunks_dropped": 0, "writes_silenced": 0}
+        self._rng = random.Random(seed)
+        self._clock = clock or time.monotonic
+        self._out = collections.deque()  # (due, bytes) to the host
+        self._in = collections.deque()  # (due, bytes) from the host
+
+    @property
+    def url(self) -> str:  # type: ignore[override]
+        return self.inner.url
+
+    def _damage(self, data: bytes) -> Optional[bytes]:
+        """The bytes after drop and corruption: None when lost."""
+        if self.drop_rate > 0.0 and self._rng.random() < self.drop_rate:
+            self.counters["chunks_dropped"] += 1
+            return None
+        if self.corrupt_rate > 0.0:
+            out = bytearray(data)
+            for i in range(len(out)):
+                if self._rng.random() < self.corrupt_rate:
+                    out[i] ^= self._rng.randrange(1, 256)
+                    self.counters["bytes_corrupted"] += 1
+            data = bytes(out)
+        return data
+
+    def _flush(self) -> None:
+        now = self._clock()
+        while self._out and self._out[0][0] <= now:
+            self.inner.write(self._out.popleft()[1])  # what the inner link cannot take is lost, as on a UART
+
+    def write(self, data: bytes) -> int:
+        self._flush()
+        if self.silent:
+            self.counters["writes_silenced"] += 1
+            return len(data)
+        damaged = self._damage(data)
+        if damaged is None:
+            return len(data)
+        if self.latency_s > 0.0 or self._out:  # behind bytes already held back: keep the order
+            self._out.append((self._clock() + self.latency_s, damaged))
+            return len(data)
+        return self.inner.write(damaged)
+
+    def read(self, max_bytes: int, timeout: float) -> bytes:
+        self._flush()
+        if self.latency_s <= 0.0 and not self._in:
+            data = self.inner.read(max_bytes, timeout)
+            return (self._damage(data) or b"") if data else b""
+        # held back: wait no longer than the next byte is due, so the caller's loop keeps its pace
+        if self._in:
+            timeout = min(timeout, max(0.0, self._in[0][0] - self._clock()))
+        data = self.inner.read(max_bytes, timeout)
+        if data:
+            damaged = self._damage(data)
+            if damaged:
+                self._in.append((self._clock() + self.latency_s, damaged))
+        now = self._clock()
+        out = bytearray()
+        while self._in and self._in[0][0] <= now and len(out) < max_bytes:
+            out += self._in.popleft()[1]
+        return bytes(out)
+
+    def unplug(self) -> None:
+        self._out.clear()
+        self._in.clear()
+        self.inner.unplug()
+
+    def replug(self) -> None:
+        self.inner.replug()
+
+    def close(self) -> None:
+        self.unplug()
+        self.inner.close()

@@ -123,6 +123,7 @@ class EmulatedRPLidar(EmulatedDevice):
         self.express = False  # scanning with capsules (EXPRESS_SCAN), not 5-byte samples
         self.bad_requests = 0  # payload requests with a wrong checksum (dropped, as the A1 does)
         self.stalled = False
+        self.no_returns = False  # fault hook: every sample goes out as "no return" (a blinded sensor)
         self.requests = []  # commands received, in order
         self.samples_sent = 0
         self._pending = bytearray()
@@ -269,7 +270,7 @@ class EmulatedRPLidar(EmulatedDevice):
         for _ in range(count):
             k = self._index % n
             r = float(self._rev_ranges[k])
-            valid = math.isfinite(r) and 0.0 < r <= self.max_distance_m
+            valid = math.isfinite(r) and 0.0 < r <= self.max_distance_m and not self.no_returns
             mm = r * 1000.0 if valid else 0.0
             if self.express:
                 self._capsule.append((k, mm))

@@ -49,6 +49,7 @@ class RPLidarParams:
     mount_yaw_rad: float = 0.0  # yaw of the sensor's 0 degree direction in the body frame
     max_range_m: float = math.inf  # returns beyond are NaN
     min_samples: int = 10  # fewer samples in a revolution: dropped as a short scan
+    min_returns: int = 1  # fewer returns in a revolution: dropped as blind (the car must not drive on it)
     response_timeout_s: float = 1.0  # for descriptors and single responses
     read_chunk: int = 4096
     reconnect_interval_s: float = 0.5  # between attempts to reopen a lost port
@@ -74,7 +75,7 @@ class RPLidar(ScanSource):
         self.params = RPLidarParams() if params is None else params
         self.decoder = SampleDecoder()
         self.assembler = ScanAssembler(self.params.mount_yaw_rad, self.params.min_samples,
-                                       self.params.max_range_m)
+                                       self.params.max_range_m, self.params.min_returns)
         self.info = None  # type: Optional[DeviceInfo]
         self.health = None  # type: Optional[DeviceHealth]
         self.motor_control = False  # whether DTR worked

@@ -34,13 +34,17 @@ class LaserScan:
     quality: np.ndarray
     timestamp: float
     counters: dict = field(default_factory=dict)  # the source's reject counters when emitted
+    sample_times: Optional[np.ndarray] = None  # host time of each sample (float64), when the source knows
 
     def __post_init__(self):
         n = len(self.angles)
         if len(self.ranges) != n or len(self.quality) != n:
             raise ValueError(f"LaserScan arrays differ in length: {n}, {len(self.ranges)}, {len(self.quality)}")
-        for arr in (self.angles, self.ranges, self.quality):
-            arr.setflags(write=False)
+        if self.sample_times is not None and len(self.sample_times) != n:
+            raise ValueError(f"LaserScan sample_times has {len(self.sample_times)} entries for {n} samples")
+        for arr in (self.angles, self.ranges, self.quality, self.sample_times):
+            if arr is not None:
+                arr.setflags(write=False)
 
     def __len__(self) -> int:
         return len(self.angles)
@@ -51,31 +55,52 @@ class LaserScan:
         r, a = self.ranges[ok].astype(np.float64), self.angles[ok].astype(np.float64)
         return np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
 
+    def point_times(self) -> Optional[np.ndarray]:
+        """[N] the sample time of each of ``points()``, or None when the source gave none."""
+        if self.sample_times is None:
+            return None
+        return self.sample_times[np.isfinite(self.ranges)]
 
-def make_scan(angles, ranges, quality=None, timestamp: float = 0.0, counters=None) -> LaserScan:
+
+def make_scan(angles, ranges, quality=None, timestamp: float = 0.0, counters=None, sample_times=None) -> LaserScan:
     """A LaserScan from array-likes, sorted by angle."""
     a = np.asarray(angles, dtype=np.float32)
     r = np.asarray(ranges, dtype=np.float32)
     q = np.zeros(len(a), dtype=np.uint8) if quality is None else np.asarray(quality, dtype=np.uint8)
     order = np.argsort(a, kind="stable")
-    return LaserScan(a[order], r[order], q[order], timestamp, dict(counters or {}))
+    t = None if sample_times is None else np.asarray(sample_times, dtype=np.float64)[order]
+    return LaserScan(a[order], r[order], q[order], timestamp, dict(counters or {}), t)
 
 
 class ScanAssembler:
     """Collects samples into scans at every start flag. The samples before the first start flag
     are dropped (``partial_scans``); scans with fewer than ``min_samples`` are dropped
-    (``short_scans``); ``invalid_distance`` counts samples without a return (kept as NaN)."""
+    (``short_scans``); ``invalid_distance`` counts samples without a return (kept as NaN). A scan
+    with fewer than ``min_returns`` returns is dropped too (``blind_scans``): a sensor that sees
+    nothing all round (a dead laser, a covered window) must not read as an empty world, so its
+    scans stop coming and the navigator's scan timeout stops the car.
 
-    def __init__(self, mount_yaw_rad: float = 0.0, min_samples: int = 10, max_range_m: float = math.inf):
+    Each sample gets its time (``LaserScan.sample_times``): the head turns at a steady rate, so
+    the samples of a revolution are spread evenly, by index, between the previous revolution's
+    completion and this one's (the first scan after a reset spreads them over the samples' own
+    read times, the best it knows)."""
+
+    def __init__(self, mount_yaw_rad: float = 0.0, min_samples: int = 10, max_range_m: float = math.inf,
+                 min_returns: int = 1):
         self.mount_yaw_rad = mount_yaw_rad
         self.min_samples = min_samples
         self.max_range_m = max_range_m
+        self.min_returns = min_returns
         self._cur = None  # type: Optional[List[Sample]]
+        self._cur_first = None  # type: Optional[float]  # read time of the current revolution's first sample
+        self._last_end = None  # type: Optional[float]  # completion time of the previous revolution
         self._skipping = False
-        self.counters = {"scans": 0, "partial_scans": 0, "short_scans": 0, "invalid_distance": 0}
+        self.counters = {"scans": 0, "partial_scans": 0, "short_scans": 0, "invalid_distance": 0,
+                         "blind_scans": 0}
 
     def reset(self) -> None:
         self._cur = None
+        self._cur_first = self._last_end = None
         self._skipping = False
 
     def add(self, samples: List[Sample], timestamp: float, extra_counters=None) -> List[LaserScan]:
@@ -84,21 +109,24 @@ class ScanAssembler:
             if s.start:
                 if self._cur is not None:
                     if len(self._cur) >= self.min_samples:
-                        scans.append(self._emit(self._cur, timestamp, extra_counters))
+                        scan = self._emit(self._cur, timestamp, extra_counters)
+                        if scan is not None:
+                            scans.append(scan)
                     else:
                         self.counters["short_scans"] += 1
+                    self._last_end = timestamp
                 elif self._skipping:
                     self.counters["partial_scans"] += 1
                     self._skipping = False
                 self._cur = []
+                self._cur_first = timestamp
             elif self._cur is None:
                 self._skipping = True
                 continue
             self._cur.append(s)
         return scans
 
-    def _emit(self, samples: List[Sample], timestamp: float, extra_counters) -> LaserScan:
-        self.counters["scans"] += 1
+    def _emit(self, samples: List[Sample], timestamp: float, extra_counters) -> Optional[LaserScan]:
         n = len(samples)
         angles = np.empty(n, dtype=np.float64)
         ranges = np.empty(n, dtype=np.float64)
@@ -113,9 +141,15 @@ class ScanAssembler:
             ranges[i] = r
             quality[i] = s.quality
         self.counters["invalid_distance"] += invalid
+        if n - invalid < self.min_returns:
+            self.counters["blind_scans"] += 1
+            return None
+        self.counters["scans"] += 1
+        begin = self._last_end if self._last_end is not None else self._cur_first
+        times = begin + (np.arange(n) + 0.5) / n * (timestamp - begin)
         counters = dict(self.counters)
         counters.update(extra_counters or {})
-        return make_scan(angles, ranges, quality, timestamp, counters)
+        return make_scan(angles, ranges, quality, timestamp, counters, times)
 
 
 class ScanSource:

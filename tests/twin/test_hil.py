@@ -59,38 +59,38 @@ def test_serial_hil_run_through_the_cli_reaches_the_goal_round_the_post(tmp_path
     assert_ended_stopped(data)
 
 
-def test_can_hil_run_reaches_the_goal_with_host_integrated_odometry():
+def test_can_hil_run_reaches_the_goal_with_host_integrated_odometry(monkeypatch):
+    """Also on a loaded machine: the physics thread here stalls 0.25 s every second, so the twin
+    keeps falling behind real time and giving the lag up. The car integrates the board's wheel
+    speed over its own clock; were that speed the twin's instantaneous one, the car's belief would
+    run ahead of the twin by speed x the time lost (0.55 m here, and "stuck": the drive loop stops
+    at its own idea of the goal, short of the true one). The emulated board reports what an
+    encoder measures, the distance moved over the board's time, so the belief stays the truth."""
     pytest.importorskip("can")
-    from twin.hil import HilConfig, hil_run
+    import time
 
+    from twin.hil import HilConfig, hil_run
+    from twin.sim import Twin
+
+    ticks = [0]
+    step_control = Twin.step_control
+
+    def loaded(self):
+        ticks[0] += 1
+        if ticks[0] % 50 == 0:
+            time.sleep(0.25)
+        return step_control(self)
+
+    monkeypatch.setattr(Twin, "step_control", loaded)
     result = hil_run(world_from_dict(AROUND_THE_POST), planner="exact", config=HilConfig(bridge="can"))
     data = result.to_json()
+    assert data["lost_time_s"] > 1.0  # the stalls did cost real time
     assert data["bridge"] == "can" and data["bridge_spec"].startswith("can:slcan:socket://127.0.0.1:")
     assert_went_round_the_post(data, result.run.trajectory)
     assert data["can_sequence_errors"] == 0 and data["board_watchdog_trips"] == 0
     assert sum(data["sources"].values()) == data["replans"] and data["sources"]["actor"] == 0  # no actors
     # dead reckoning from wheel speed and steering angle drifts, but not by much over 2 m
     assert data["odometry_error_m"] < 0.15
-    assert_ended_stopped(data)
-
-
-def test_a_lidar_gone_silent_stops_the_car():
-    from twin.hil import HilConfig, hil_run
-
-    world = world_from_dict({"name": "straight", "start": [0.0, 0.0, 0.0], "goal": [6.0, 0.0],
-                             "goal_tolerance": 0.3, "time_limit": 30.0, "obstacles": []})
-    stall = 1.0
-    result = hil_run(world, planner="exact", config=HilConfig(max_time_s=3.5, lidar_stall_at_s=stall))
-    data, traj = result.to_json(), result.run.trajectory
-    assert data["outcome"] == "timeout" and not data["reached"]
-    moved = traj[traj[:, 0] <= stall]
-    assert moved[-1, 1] > 0.1  # it was driving before the scans stopped
-    # the emulator pauses after its watchdog, the navigator stops after its scan timeout: the car
-    # then stands still until the end of the run, on the twin's ground truth
-    assert abs(data["end_speed_mps"]) < 0.01
-    tail = traj[traj[:, 0] >= traj[-1, 0] - 0.8]
-    assert np.ptp(tail[:, 1]) < 0.005 and np.ptp(tail[:, 2]) < 0.005
-    assert traj[-1, 1] < 0.3 * (stall + 0.5 + 0.5) + 0.1  # no blind driving beyond the two timeouts
     assert_ended_stopped(data)
 
 
