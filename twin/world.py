@@ -31,7 +31,7 @@ VEHICLES = ("jetracer", "diffdrive")
 # that loading, checking and running a world stay bounded in time and memory.
 MAX_FILE_BYTES = 8 << 20  # a world file or map YAML
 MAX_OBSTACLES = 2000
-MAX_POLYGON_POINTS = 1000  # the simple-polygon check is quadratic in the points
+MAX_POLYGON_POINTS = 256  # the simple-polygon check is quadratic, ear clipping cubic, in the points
 MAX_TIME_LIMIT_S = 86400.0
 MAX_MAP_SIDE = 4000  # pixels per side of a map_server image
 MAX_MAP_BOXES = 20000  # boxes after merging a map's occupied cells
