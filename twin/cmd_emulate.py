@@ -36,6 +36,7 @@ log = logging.getLogger("smartbsp.emulate")
 
 
 def add_arguments(parser) -> None:
+    from smartbsp import validate as v
     from twin.emulate import DEVICES
 
     parser.add_argument("devices", nargs="+", choices=DEVICES, metavar="DEVICE",
@@ -44,9 +45,9 @@ def add_arguments(parser) -> None:
                         help="world file, NAME:SEED generator spec, or map_server YAML (default scenario1:0)")
     parser.add_argument("--link", action="append", default=None, metavar="LINK",
                         help="pty, pty:PATH, tcp://127.0.0.1:PORT or a URL; one per DEVICE, in order")
-    parser.add_argument("--seed", type=int, default=0, help="LiDAR noise seed (default 0)")
-    parser.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "YAW"), help="start pose, map worlds")
-    parser.add_argument("--status-every", type=float, default=5.0, metavar="SECONDS",
+    parser.add_argument("--seed", type=v.SEED, default=0, help="LiDAR noise seed (default 0)")
+    parser.add_argument("--start", type=v.COORDINATE, nargs=3, metavar=("X", "Y", "YAW"), help="start pose, map worlds")
+    parser.add_argument("--status-every", type=v.NON_NEGATIVE, default=5.0, metavar="SECONDS",
                         help="log the twin's pose and command this often (default 5; 0: never)")
 
 

@@ -160,6 +160,9 @@ BAD = [
     (["hil", "scenario1:0", "--seed", "-1"], "--seed"),
     (["hil", "scenario1:0", "--out", "f"], "--out"),
     (["hil", "scenario1:-3"], "scenario1:-3: seed"),
+    (["emulate", "board", "--seed", "-1"], "--seed"),
+    (["emulate", "rplidar", "--status-every", "nan"], "--status-every"),
+    (["emulate", "board", "--start", "nan", "0", "0"], "--start"),
     (["nosuchcommand"], "nosuchcommand"),
     (["twin"], "twin"),
 ]
