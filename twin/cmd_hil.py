@@ -24,8 +24,8 @@ OUT/result.json (the keys of `twin run` plus HIL extras, docs/twin.md) and OUT/p
 defaults to runs/hil/<world name>. Exit status: 0 reached, 1 not reached (or the rig failed),
 2 invalid input. The car always ends stopped: zero speed, centred steering.
 
-WORLD is a world file (.json/.yaml), a generator spec NAME:SEED, or a map_server YAML with
---start X Y YAW --goal X Y. See docs/twin.md, "Hardware in the loop".
+WORLD is a world file (.json/.yaml), a generator spec NAME:SEED, or a map_server YAML or Gazebo
+SDF world (.world/.sdf) with --start X Y YAW --goal X Y. See docs/twin.md, "Hardware in the loop".
 """
 import logging
 import os
@@ -35,10 +35,11 @@ log = logging.getLogger("smartbsp.hil")
 
 def add_arguments(parser) -> None:
     from deploy.stack import PLANNERS, TRACKERS
+    from twin.cmd_twin import WORLD_HELP, add_skip_unsupported
     from twin.hil import BRIDGES, HilConfig
 
     d = HilConfig()
-    parser.add_argument("world", metavar="WORLD", help="world file, NAME:SEED generator spec, or map_server YAML")
+    parser.add_argument("world", metavar="WORLD", help=WORLD_HELP)
     parser.add_argument("--bridge", choices=BRIDGES, default=d.bridge,
                         help="motor link: serial (JetRacer board, 0xAA55 on a pty; default) or can (slcan over TCP)")
     parser.add_argument("--models", metavar="DIR",
@@ -52,10 +53,11 @@ def add_arguments(parser) -> None:
                         help="seconds without 0.05 m of progress that end a run as stuck (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="LiDAR noise seed (default 0)")
     parser.add_argument("--out", metavar="DIR", help="output folder (default runs/hil/<world name>)")
-    parser.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "YAW"), help="start pose, map worlds")
-    parser.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="goal, map worlds")
-    parser.add_argument("--goal-tolerance", type=float, default=0.5, help="map worlds: goal tolerance (m)")
-    parser.add_argument("--time-limit", type=float, default=120.0, help="map worlds: time limit (s)")
+    parser.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "YAW"), help="start, map and SDF worlds")
+    parser.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="goal, map and SDF worlds")
+    parser.add_argument("--goal-tolerance", type=float, default=0.5, help="map and SDF worlds: goal tolerance (m)")
+    parser.add_argument("--time-limit", type=float, default=120.0, help="map and SDF worlds: time limit (s)")
+    add_skip_unsupported(parser)
 
 
 def run(args) -> int:
@@ -63,7 +65,8 @@ def run(args) -> int:
     from twin.cmd_twin import resolve_world, summary_line
     from twin.hil import HilConfig, HilError, hil_run, write_hil
 
-    world, source = resolve_world(args.world, args.start, args.goal, args.goal_tolerance, args.time_limit)
+    world, source = resolve_world(args.world, args.start, args.goal, args.goal_tolerance, args.time_limit,
+                                  args.skip_unsupported)
     config = HilConfig(bridge=args.bridge, tracker=args.tracker, speed_mps=args.speed, max_time_s=args.max_time,
                        stuck_time_s=args.stuck_time)
     out = args.out or os.path.join("runs", "hil", world.name)

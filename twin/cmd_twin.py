@@ -5,11 +5,12 @@
   smartbsp twin sweep --generator scenario1 --worlds 100 --seed S --jobs N
                       [--planner smartbsp --planner exact] --out DIR
 
-WORLD is a world file (.json/.yaml), a generator spec NAME:SEED (e.g. scenario1:7), or a ROS
-map_server YAML with --start X Y YAW --goal X Y. `run` writes OUT/result.json and OUT/path.png
-(OUT defaults to runs/<world name>) and exits 0 when the goal was reached, 1 when not, 2 on bad
-input. `sweep` writes OUT/<planner>/<world>/result.json and path.png per run as it finishes
-(re-running skips finished runs), then OUT/summary.json and OUT/summary.md. See docs/twin.md.
+WORLD is a world file (.json/.yaml), a generator spec NAME:SEED (e.g. scenario1:7), a ROS
+map_server YAML or a Gazebo SDF world (.world/.sdf) with --start X Y YAW --goal X Y. `run`
+writes OUT/result.json and OUT/path.png (OUT defaults to runs/<world name>) and exits 0 when the
+goal was reached, 1 when not, 2 on bad input. `sweep` writes OUT/<planner>/<world>/result.json
+and path.png per run as it finishes (re-running skips finished runs), then OUT/summary.json and
+OUT/summary.md. See docs/twin.md.
 """
 import json
 import logging
@@ -29,6 +30,7 @@ from twin.world import World
 
 log = logging.getLogger("smartbsp.twin")
 
+WORLD_HELP = "world file, NAME:SEED generator spec, map_server YAML, or Gazebo SDF world (.world/.sdf)"
 _SPEC = re.compile(r"^([a-z_0-9]+):(-?\d+)$")
 
 
@@ -36,15 +38,16 @@ def add_arguments(parser) -> None:
     sub = parser.add_subparsers(dest="twin_command", metavar="{run,sweep}")
     sub.required = True
     run_p = sub.add_parser("run", help="drive one world; writes result.json and path.png")
-    run_p.add_argument("world", metavar="WORLD", help="world file, NAME:SEED generator spec, or map_server YAML")
+    run_p.add_argument("world", metavar="WORLD", help=WORLD_HELP)
     _common(run_p)
     run_p.add_argument("--seed", type=int, default=0, help="LiDAR noise seed (default 0)")
     run_p.add_argument("--gui", action="store_true", help="open the PyBullet window (paced at real time)")
     run_p.add_argument("--out", metavar="DIR", help="output folder (default runs/<world name>)")
-    run_p.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "YAW"), help="start pose, map worlds")
-    run_p.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="goal, map worlds")
-    run_p.add_argument("--goal-tolerance", type=float, default=0.5, help="map worlds: goal tolerance (m)")
-    run_p.add_argument("--time-limit", type=float, default=120.0, help="map worlds: time limit (s)")
+    run_p.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "YAW"), help="start pose, map and SDF worlds")
+    run_p.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="goal, map and SDF worlds")
+    run_p.add_argument("--goal-tolerance", type=float, default=0.5, help="map and SDF worlds: goal tolerance (m)")
+    run_p.add_argument("--time-limit", type=float, default=120.0, help="map and SDF worlds: time limit (s)")
+    add_skip_unsupported(run_p)
     sweep_p = sub.add_parser("sweep", help="many seeded worlds in parallel, summary table per planner")
     sweep_p.add_argument("--generator", required=True, help="scenario1 | scenario2 | car_test1 | car_test2")
     sweep_p.add_argument("--worlds", type=int, default=100, help="number of worlds (default 100)")
@@ -52,6 +55,12 @@ def add_arguments(parser) -> None:
     sweep_p.add_argument("--jobs", type=int, default=1, help="parallel processes (default 1)")
     sweep_p.add_argument("--out", metavar="DIR", default=os.path.join("runs", "sweep"), help="output folder")
     _common(sweep_p, multi_planner=True)
+
+
+def add_skip_unsupported(p) -> None:
+    p.add_argument("--skip-unsupported", action="store_true",
+                   help="SDF worlds: skip models the twin cannot represent (meshes, <include>, non-static) "
+                        "with a warning, instead of refusing the world")
 
 
 def _common(p, multi_planner: bool = False) -> None:
@@ -82,8 +91,11 @@ def run(args) -> int:
 
 
 def resolve_world(spec: str, start: Optional[Sequence[float]] = None, goal: Optional[Sequence[float]] = None,
-                  goal_tolerance: float = 0.5, time_limit: float = 120.0) -> Tuple[World, Optional[str]]:
-    """(World, file or None) for a world file, a NAME:SEED generator spec, or a map_server YAML."""
+                  goal_tolerance: float = 0.5, time_limit: float = 120.0,
+                  skip_unsupported: bool = False) -> Tuple[World, Optional[str]]:
+    """(World, file or None) for a world file, a NAME:SEED generator spec, a map_server YAML or a
+    Gazebo SDF world (the last two with start and goal given)."""
+    from twin.sdf import is_sdf_path, load_sdf_world
     from twin.world import WorldError, load_map_world, load_world
 
     if not os.path.exists(spec):
@@ -100,8 +112,12 @@ def resolve_world(spec: str, start: Optional[Sequence[float]] = None, goal: Opti
         if start is None or goal is None:
             raise InputError(f"{spec}: a map_server map needs --start X Y YAW and --goal X Y")
         return load_map_world(spec, start, goal, goal_tolerance, time_limit), spec
+    if is_sdf_path(spec):
+        if start is None or goal is None:
+            raise InputError(f"{spec}: a Gazebo SDF world needs --start X Y YAW and --goal X Y")
+        return load_sdf_world(spec, start, goal, goal_tolerance, time_limit, skip_unsupported=skip_unsupported), spec
     if start is not None or goal is not None:
-        raise InputError("--start/--goal are for map_server maps; a world file has its own")
+        raise InputError("--start/--goal are for map_server maps and SDF worlds; a world file has its own")
     return load_world(spec), spec
 
 
@@ -159,7 +175,8 @@ def _run_one(args) -> int:
     if args.gui and sys.platform.startswith("linux") and not has_display:
         # PyBullet's GUI would print "cannot connect to X server" and end the process itself
         raise InputError("--gui needs a display (DISPLAY is not set); run headless without --gui")
-    world, source = resolve_world(args.world, args.start, args.goal, args.goal_tolerance, args.time_limit)
+    world, source = resolve_world(args.world, args.start, args.goal, args.goal_tolerance, args.time_limit,
+                                  args.skip_unsupported)
     result = run_closed_loop(world, args.planner, args.models, args.vehicle, args.tracker, args.seed, args.gui,
                              _config(args), world_file=source)
     out = args.out or os.path.join("runs", world.name)
