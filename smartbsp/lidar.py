@@ -10,7 +10,7 @@ noise) and the tests use it. The car's drivers (deploy/lidar/) decode their own 
 """
 import math
 from dataclasses import dataclass
-from typing import Sequence, Tuple
+from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -21,6 +21,7 @@ from .frames import compose
 class LidarParams:
     """A planar scanning LiDAR and its mount. Defaults: RPLIDAR A1 on the Waveshare JetRacer kit."""
 
+    name: str = "rplidar_a1"
     beams: int = 360
     fov_deg: float = 360.0  # angular range, centred on the sensor's x axis
     min_range_m: float = 0.15
@@ -63,10 +64,18 @@ class LidarParams:
 
 
 RPLIDAR_A1 = LidarParams()
+# The Jackal's Hokuyo UST-10LX as its Gazebo model simulates it for BARN (jackal_description
+# hokuyo_ust10.urdf.xacro: 720 samples over 270 deg, 0.1-30 m, 50 Hz; docs/vehicle.md).
+HOKUYO_UST10 = LidarParams(name="hokuyo_ust10", beams=720, fov_deg=270.0, min_range_m=0.1, max_range_m=30.0,
+                           rate_hz=50.0, mount_x_m=0.0, mount_z_m=0.0, mount_yaw_rad=0.0)
+LIDARS = {p.name: p for p in (RPLIDAR_A1, HOKUYO_UST10)}
 
 
-def lidar_for_vehicle(vehicle, base: LidarParams = RPLIDAR_A1) -> LidarParams:
-    """`base` with the mount pose taken from a vehicle's params (anything with lidar_mount_* fields)."""
+def lidar_for_vehicle(vehicle, base: Optional[LidarParams] = None) -> LidarParams:
+    """`base` (default: the vehicle's own `lidar_model`, else the RPLIDAR A1) with the mount pose
+    taken from a vehicle's params (anything with lidar_mount_* fields)."""
+    if base is None:
+        base = LIDARS[getattr(vehicle, "lidar_model", RPLIDAR_A1.name)]
     return base.with_mount(vehicle.lidar_mount_x_m, vehicle.lidar_mount_y_m, vehicle.lidar_mount_z_m,
                            vehicle.lidar_mount_yaw_rad)
 

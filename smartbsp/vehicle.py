@@ -31,6 +31,7 @@ class VehicleParams:
     lidar_mount_y_m: float = 0.0
     lidar_mount_z_m: float = 0.16
     lidar_mount_yaw_rad: float = math.pi  # the Waveshare kit mounts the RPLIDAR facing backwards
+    lidar_model: str = "rplidar_a1"  # a key of smartbsp.lidar.LIDARS
 
     @property
     def min_turning_radius_m(self) -> float:
@@ -73,6 +74,9 @@ class DiffDriveParams:
     lidar_mount_y_m: float = 0.0
     lidar_mount_z_m: float = 0.16
     lidar_mount_yaw_rad: float = 0.0
+    lidar_model: str = "rplidar_a1"  # a key of smartbsp.lidar.LIDARS
+    drive_torque_nm: float = 0.5  # per wheel, in the twin; traction, not the motor, limits the robot
+    wheel_mass_kg: float = 0.04
 
     @property
     def rear_overhang_m(self) -> float:
@@ -85,7 +89,16 @@ class DiffDriveParams:
 
 
 PAPER_DIFFDRIVE = DiffDriveParams()
-VEHICLES = {"jetracer": JETRACER, "diffdrive": PAPER_DIFFDRIVE}  # by the name a world file gives
+
+# Clearpath Jackal as used by BARN (docs/vehicle.md has the source of every figure): skid steer on
+# four wheels, modelled as a differential drive on its track; footprint 0.508 x 0.430 m overall.
+JACKAL = DiffDriveParams(
+    name="jackal", wheelbase_m=0.37559, wheel_radius_m=0.098, wheel_width_m=0.04, length_m=0.508,
+    width_m=0.430, body_height_m=0.184, body_center_x_m=0.0, ground_clearance_m=0.0655, mass_kg=17.0,
+    max_speed_mps=2.0, max_yaw_rate_radps=4.0, max_accel_mps2=20.0, max_yaw_accel_radps2=25.0,
+    lidar_mount_x_m=0.12, lidar_mount_y_m=0.0, lidar_mount_z_m=0.297, lidar_mount_yaw_rad=0.0,
+    lidar_model="hokuyo_ust10", drive_torque_nm=8.0, wheel_mass_kg=0.477)
+VEHICLES = {"jetracer": JETRACER, "diffdrive": PAPER_DIFFDRIVE, "jackal": JACKAL}  # by the name a world file gives
 
 
 def diffdrive_wheel_speeds(speed: float, yaw_rate: float, wheel_separation: float, wheel_radius: float):

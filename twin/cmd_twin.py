@@ -25,6 +25,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 from deploy.stack import PLANNERS, TRACKERS
 from smartbsp.errors import InputError
 from smartbsp.files import write_json_atomic, write_text_atomic
+from smartbsp.vehicle import VEHICLES
 from twin.closed_loop import ClosedLoopConfig, RunResult, run_closed_loop
 from twin.world import World
 
@@ -71,7 +72,7 @@ def _common(p, multi_planner: bool = False) -> None:
                        help="planner; repeat to compare several side by side (default smartbsp)")
     else:
         p.add_argument("--planner", choices=PLANNERS, default="smartbsp", help="default smartbsp")
-    p.add_argument("--vehicle", choices=("jetracer", "diffdrive"), help="default: the world's, else jetracer")
+    p.add_argument("--vehicle", choices=tuple(VEHICLES), help="default: the world's, else jetracer")
     p.add_argument("--tracker", choices=TRACKERS, default=None,
                    help="path tracker (default: the vehicle's, as on the car: pure_pursuit for the JetRacer, "
                         "pid for the differential-drive robot)")

@@ -122,7 +122,7 @@ def diffdrive_urdf(params: DiffDriveParams = PAPER_DIFFDRIVE) -> str:
     """Two driven wheels on a common axle and two frictionless ball casters (front and back),
     which ride 2 mm above the ground so the wheels carry the weight."""
     r = params.wheel_radius_m
-    body_mass = params.mass_kg - 2 * WHEEL_MASS_KG
+    body_mass = params.mass_kg - 2 * params.wheel_mass_kg
     cz = params.ground_clearance_m + params.body_height_m / 2.0 - r
     caster_r = params.ground_clearance_m - 0.002
     caster_x = params.length_m / 2.0 - caster_r - 0.005
@@ -135,7 +135,7 @@ def diffdrive_urdf(params: DiffDriveParams = PAPER_DIFFDRIVE) -> str:
              _chassis(body_mass, params.length_m, params.width_m - 2 * params.wheel_width_m - 0.01,
                       params.body_height_m, params.body_center_x_m, cz, casters)]
     for side, sign in (("left", 1.0), ("right", -1.0)):
-        parts.append(_wheel_link(f"{side}_wheel", r, params.wheel_width_m, WHEEL_MASS_KG))
+        parts.append(_wheel_link(f"{side}_wheel", r, params.wheel_width_m, params.wheel_mass_kg))
         parts.append(f'  <joint name="{side}_wheel_joint" type="continuous"><parent link="base_link"/>'
                      f'<child link="{side}_wheel"/>\n    <origin xyz="0 {_f(sign * params.wheelbase_m / 2.0)} 0"/>'
                      '<axis xyz="0 1 0"/></joint>\n')

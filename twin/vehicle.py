@@ -181,7 +181,6 @@ class DiffDriveRobot(BulletVehicle):
     """The paper's simulated robot: `command(speed, yaw_rate)`, clamped and rate-limited."""
 
     WHEEL_JOINTS = ("left_wheel_joint", "right_wheel_joint")
-    DRIVE_TORQUE_NM = 0.5
     WHEEL_FRICTION = 1.0
 
     def __init__(self, client, params: DiffDriveParams = PAPER_DIFFDRIVE, pose: Sequence[float] = (0.0, 0.0, 0.0),
@@ -218,7 +217,7 @@ class DiffDriveRobot(BulletVehicle):
         wl, wr = diffdrive_wheel_speeds(self.speed, self.yaw_rate, p.wheelbase_m, p.wheel_radius_m)
         c = self.client
         c.setJointMotorControlArray(self.body_id, list(self._wheel_idx), c.VELOCITY_CONTROL,
-                                    targetVelocities=[wl, wr], forces=[self.DRIVE_TORQUE_NM] * 2)
+                                    targetVelocities=[wl, wr], forces=[p.drive_torque_nm] * 2)
 
 
 Vehicle = Union[AckermannCar, DiffDriveRobot]
@@ -226,7 +225,7 @@ Vehicle = Union[AckermannCar, DiffDriveRobot]
 
 def make_vehicle(client, vehicle: Union[str, VehicleParams, DiffDriveParams] = "jetracer",
                  pose: Sequence[float] = (0.0, 0.0, 0.0)) -> Vehicle:
-    """A vehicle by name ("jetracer" | "diffdrive") or by params; ValueError for an unknown name."""
+    """A vehicle by name ("jetracer" | "diffdrive" | "jackal") or by params; ValueError for an unknown name."""
     if isinstance(vehicle, str):
         if vehicle not in VEHICLES:
             raise ValueError("unknown vehicle {!r} (expected {})".format(vehicle, " | ".join(VEHICLES)))

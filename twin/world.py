@@ -22,10 +22,11 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 import numpy as np
 
 from smartbsp.errors import InputError
+from smartbsp.vehicle import VEHICLES as _VEHICLE_PARAMS
 
 log = logging.getLogger(__name__)
 
-VEHICLES = ("jetracer", "diffdrive")
+VEHICLES = tuple(_VEHICLE_PARAMS)  # the names a world file may give
 Point = Tuple[float, float]
 
 

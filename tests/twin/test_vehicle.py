@@ -5,7 +5,7 @@ import os
 import numpy as np
 import pytest
 
-from smartbsp.vehicle import JETRACER, PAPER_DIFFDRIVE, ackermann_wheel_angles
+from smartbsp.vehicle import JETRACER, PAPER_DIFFDRIVE, VEHICLES, ackermann_wheel_angles
 from twin.bullet_world import build_ground
 from twin.timing import Timing
 from twin.urdf import asset_path, diffdrive_urdf, jetracer_urdf
@@ -95,16 +95,28 @@ def test_pose_is_the_rear_axle_and_set_pose_round_trips(client, car):
     assert link[4][:2] == pytest.approx(expected, abs=2e-3)
 
 
-def test_diffdrive_turns_on_the_commanded_radius(client):
+@pytest.mark.parametrize("name, speed, yaw_rate", [("diffdrive", 0.2, 0.5), ("jackal", 0.5, 0.5)])
+def test_diffdrive_turns_on_the_commanded_radius(client, name, speed, yaw_rate):
     build_ground(client)
-    robot = make_vehicle(client, "diffdrive")
+    robot = make_vehicle(client, name)
     assert isinstance(robot, DiffDriveRobot)
-    robot.command(0.2, 0.5)
+    robot.command(speed, yaw_rate)
     poses = run(client, robot, 8.0, record_after=1.0)
-    assert fit_circle_radius(poses[:, :2]) == pytest.approx(0.2 / 0.5, rel=0.06)
+    assert fit_circle_radius(poses[:, :2]) == pytest.approx(speed / yaw_rate, rel=0.06)
     robot.command(5.0, -9.0)
-    assert robot.target_speed == PAPER_DIFFDRIVE.max_speed_mps
-    assert robot.target_yaw_rate == -PAPER_DIFFDRIVE.max_yaw_rate_radps
+    assert robot.target_speed == VEHICLES[name].max_speed_mps
+    assert robot.target_yaw_rate == -VEHICLES[name].max_yaw_rate_radps
+
+
+def test_jackal_preset_is_the_published_robot_with_its_hokuyo():
+    from smartbsp.lidar import lidar_for_vehicle
+
+    j = VEHICLES["jackal"]
+    assert (j.length_m, j.width_m, j.max_speed_mps, j.max_yaw_rate_radps) == (0.508, 0.430, 2.0, 4.0)
+    lidar = lidar_for_vehicle(j)
+    assert (lidar.name, lidar.beams, lidar.fov_deg, lidar.max_range_m) == ("hokuyo_ust10", 720, 270.0, 30.0)
+    assert (lidar.mount_x_m, lidar.mount_yaw_rad) == (0.12, 0.0)
+    assert lidar_for_vehicle(VEHICLES["jetracer"]).name == "rplidar_a1"
 
 
 def test_missing_joint_fails_loudly(client, tmp_path):
