@@ -107,6 +107,7 @@ class RunResult:
     stop_ticks: Dict[str, int] = field(default_factory=dict)  # control ticks per Navigator stop reason
     last_source: Optional[str] = None  # the Algorithm-1 source of the last plan (why a run ended)
     recoveries: int = 0  # times the navigator backed up after a stop with no free path
+    sensor: Dict[str, Any] = field(default_factory=dict)  # the LiDAR that ran and the planner's view of it
 
     @property
     def reached(self) -> bool:
@@ -132,7 +133,7 @@ class RunResult:
             "final_distance_m": _round(self.final_distance_m),
             "safety_stops": self.safety_stops, "blocked": self.blocked, "sources": dict(self.sources),
             "stop_ticks": dict(self.stop_ticks), "last_source": self.last_source, "recoveries": self.recoveries,
-            "wall_time_s": _round(self.wall_time_s, 3),
+            "sensor": dict(self.sensor), "wall_time_s": _round(self.wall_time_s, 3),
         }
 
 
@@ -178,8 +179,9 @@ def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Option
     if vehicle not in VEHICLES:
         raise InputError("--vehicle: expected {}, got {!r}".format(" | ".join(VEHICLES), vehicle))
     params = VEHICLES[vehicle]
+    spec = planner_spec(world)
     try:
-        planner = build_planner(planner_kind, planner_spec(world), params, models, actors,
+        planner = build_planner(planner_kind, spec, params, models, actors,
                                 inflation_m=config.inflation_m)
         trk = build_tracker(tracker, params, config.speed_mps, config.lookahead_m)
     except InputError:
@@ -195,6 +197,8 @@ def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Option
         if gui:
             _gui_camera(twin, world)
         result = _loop(twin, nav, world, config, gui)
+        sensor = {"lidar": lidar.name, "beams": lidar.beams, "fov_deg": lidar.fov_deg, "max_range_m": lidar.max_range_m,
+                  "planner_fov_deg": spec.fov_deg, "planner_range_m": spec.range_m}
     outcome, traj, points, paths, wall, min_clear, final_dist, parts, stops = result
     return RunResult(
         world=world.name, world_file=world_file, planner=planner_kind,
@@ -208,7 +212,7 @@ def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Option
         sources={s: int(planner.stats.by_source[s]) for s in SOURCES}, final_distance_m=final_dist,
         trajectory=traj, observed_points=points, planned_paths=paths, world_data=world,
         part_times_s=parts, stop_ticks=stops, last_source=nav.plan.source if nav.plan is not None else None,
-        recoveries=nav.recoveries)
+        recoveries=nav.recoveries, sensor=sensor)
 
 
 def result_models(models, actors) -> Optional[str]:

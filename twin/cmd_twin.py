@@ -25,9 +25,8 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 from deploy.stack import PLANNERS, TRACKERS
 from smartbsp.errors import InputError
 from smartbsp.files import write_json_atomic, write_text_atomic
-from smartbsp.vehicle import VEHICLES
 from twin.closed_loop import ClosedLoopConfig, RunResult, run_closed_loop
-from twin.world import World
+from twin.world import VEHICLES, World
 
 log = logging.getLogger("smartbsp.twin")
 
@@ -36,7 +35,7 @@ _SPEC = re.compile(r"^([a-z_0-9]+):(-?\d+)$")
 
 
 def add_arguments(parser) -> None:
-    sub = parser.add_subparsers(dest="twin_command", metavar="{run,sweep}")
+    sub = parser.add_subparsers(dest="twin_command", metavar="{run,sweep,barn}")
     sub.required = True
     run_p = sub.add_parser("run", help="drive one world; writes result.json and path.png")
     run_p.add_argument("world", metavar="WORLD", help=WORLD_HELP)
@@ -44,18 +43,31 @@ def add_arguments(parser) -> None:
     run_p.add_argument("--seed", type=int, default=0, help="LiDAR noise seed (default 0)")
     run_p.add_argument("--gui", action="store_true", help="open the PyBullet window (paced at real time)")
     run_p.add_argument("--out", metavar="DIR", help="output folder (default runs/<world name>)")
-    run_p.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "YAW"), help="start pose, map and SDF worlds")
-    run_p.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="goal, map and SDF worlds")
-    run_p.add_argument("--goal-tolerance", type=float, default=0.5, help="map and SDF worlds: goal tolerance (m)")
-    run_p.add_argument("--time-limit", type=float, default=120.0, help="map and SDF worlds: time limit (s)")
-    add_skip_unsupported(run_p)
+    _world_placement(run_p)
     sweep_p = sub.add_parser("sweep", help="many seeded worlds in parallel, summary table per planner")
-    sweep_p.add_argument("--generator", required=True, help="scenario1 | scenario2 | car_test1 | car_test2")
-    sweep_p.add_argument("--worlds", type=int, default=100, help="number of worlds (default 100)")
-    sweep_p.add_argument("--seed", type=int, default=1000, help="first world seed (world i: seed + i)")
-    sweep_p.add_argument("--jobs", type=int, default=1, help="parallel processes (default 1)")
+    sweep_p.add_argument("--generator", help="a world generator (docs/worlds.md), e.g. scenario1 or clutter")
+    sweep_p.add_argument("--worlds", type=int, default=100, help="number of generated worlds (default 100)")
+    sweep_p.add_argument("--world", action="append", metavar="WORLD",
+                         help="instead of --generator: a world (" + WORLD_HELP + "); repeatable")
+    sweep_p.add_argument("--seed", type=int, default=1000,
+                         help="first world seed (world i: seed + i; also its LiDAR noise seed); with --world "
+                              "the LiDAR noise seed of every run")
+    add_engine_arguments(sweep_p)
     sweep_p.add_argument("--out", metavar="DIR", default=os.path.join("runs", "sweep"), help="output folder")
     _common(sweep_p, multi_planner=True)
+    _world_placement(sweep_p)
+    barn_p = sub.add_parser("barn", help="the BARN benchmark's 50 worlds under the challenge's protocol and metric")
+    from twin.cmd_barn import add_barn_arguments
+
+    add_barn_arguments(barn_p)
+
+
+def _world_placement(p) -> None:
+    p.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "YAW"), help="start pose, map and SDF worlds")
+    p.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="goal, map and SDF worlds")
+    p.add_argument("--goal-tolerance", type=float, default=0.5, help="map and SDF worlds: goal tolerance (m)")
+    p.add_argument("--time-limit", type=float, default=120.0, help="map and SDF worlds: time limit (s)")
+    add_skip_unsupported(p)
 
 
 def add_skip_unsupported(p) -> None:
@@ -72,10 +84,10 @@ def _common(p, multi_planner: bool = False) -> None:
                        help="planner; repeat to compare several side by side (default smartbsp)")
     else:
         p.add_argument("--planner", choices=PLANNERS, default="smartbsp", help="default smartbsp")
-    p.add_argument("--vehicle", choices=tuple(VEHICLES), help="default: the world's, else jetracer")
+    p.add_argument("--vehicle", choices=VEHICLES, help="default: the world's, else jetracer")
     p.add_argument("--tracker", choices=TRACKERS, default=None,
                    help="path tracker (default: the vehicle's, as on the car: pure_pursuit for the JetRacer, "
-                        "pid for the differential-drive robot)")
+                        "pid for the differential-drive robots)")
     p.add_argument("--max-time", type=float, help="cap on simulated seconds (below the world's time limit)")
     p.add_argument("--stuck-time", type=float, default=ClosedLoopConfig().stuck_time_s,
                    help="seconds without 0.05 m of progress that end a run as stuck (default 10)")
@@ -84,6 +96,10 @@ def _common(p, multi_planner: bool = False) -> None:
 def run(args) -> int:
     if args.twin_command == "run":
         return _run_one(args)
+    if args.twin_command == "barn":
+        from twin.cmd_barn import run_barn
+
+        return run_barn(args)
     return _sweep(args)
 
 
@@ -192,14 +208,22 @@ def _run_one(args) -> int:
 
 @dataclass(frozen=True)
 class SweepTask:
-    generator: str
-    seed: int
+    """One run of a sweep: everything a worker (a process or a Ray task) needs, picklable."""
+
+    world: str  # a resolve_world spec: NAME:SEED, or a world / map / SDF file
+    seed: int  # LiDAR noise seed
     planner: str
     models: Optional[str]
     vehicle: Optional[str]
     tracker: Optional[str]
     config: ClosedLoopConfig
     out_dir: str
+    start: Optional[Tuple[float, float, float]] = None  # map and SDF worlds
+    goal: Optional[Tuple[float, float]] = None
+    goal_tolerance: float = 0.5
+    time_limit: float = 120.0
+    skip_unsupported: bool = False
+    extra: Tuple[Tuple[str, Any], ...] = ()  # added to result.json (e.g. BARN's world and optimal time)
 
 
 def _worker_init(level: int) -> None:
@@ -207,13 +231,16 @@ def _worker_init(level: int) -> None:
 
 
 def sweep_task(task: SweepTask) -> Dict[str, Any]:
-    """Run one sweep world in this process (its own physics client) and write its folder."""
-    from twin.generators import generate
-
-    world = generate(task.generator, task.seed)
+    """Run one sweep task in this process (its own physics client) and write its folder."""
+    world, source = resolve_world(task.world, task.start, task.goal, task.goal_tolerance, task.time_limit,
+                                  task.skip_unsupported)
     result = run_closed_loop(world, task.planner, task.models, task.vehicle, task.tracker, seed=task.seed,
-                             config=task.config)
-    return write_run(result, task.out_dir)
+                             config=task.config, world_file=source)
+    return write_run(result, task.out_dir, dict(task.extra))
+
+
+def _indexed_task(item: Tuple[int, SweepTask]) -> Tuple[int, Dict[str, Any]]:
+    return item[0], sweep_task(item[1])
 
 
 def _read_result(path: str) -> Optional[Dict[str, Any]]:
@@ -224,59 +251,109 @@ def _read_result(path: str) -> Optional[Dict[str, Any]]:
         return None
 
 
-def _sweep(args) -> int:
+ENGINES = ("local", "ray")
+
+
+def add_engine_arguments(p) -> None:
+    p.add_argument("--jobs", type=int, default=1,
+                   help="parallel runs: local processes, or the CPUs of a local Ray runtime (default 1)")
+    p.add_argument("--engine", choices=ENGINES, default="local",
+                   help="local: a process pool on this machine (default); ray: one Ray task per run")
+    p.add_argument("--address", metavar="ADDR",
+                   help="--engine ray: an existing Ray cluster (e.g. ray://head:10001 or auto); "
+                        "default: start a local Ray runtime")
+
+
+def run_tasks(tasks: Sequence[SweepTask], jobs: int = 1, engine: str = "local", address: Optional[str] = None,
+              desc: str = "runs") -> List[Dict[str, Any]]:
+    """Every task's result.json dict, in task order. A task whose out_dir already holds a
+    result.json is read, not run again (an interrupted sweep resumes, on either engine); the rest
+    run on `engine` with a progress bar, each writing its folder as it finishes."""
     from tqdm import tqdm
 
-    from twin.generators import GENERATORS
+    if jobs < 1:
+        raise InputError(f"--jobs must be >= 1, got {jobs}")
+    if engine not in ENGINES:
+        raise InputError("--engine: expected {}, got {!r}".format(" | ".join(ENGINES), engine))
+    if address is not None and engine != "ray":
+        raise InputError("--address is for --engine ray")
+    results: List[Optional[Dict[str, Any]]] = [_read_result(os.path.join(t.out_dir, "result.json")) for t in tasks]
+    todo = [i for i, r in enumerate(results) if r is None]
+    if len(todo) < len(tasks):
+        log.info("%s: %d of %d runs already finished, skipped", desc, len(tasks) - len(todo), len(tasks))
+    bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=desc, unit="run")
+    try:
+        if engine == "ray":
+            from twin.ray_engine import run_on_ray
 
-    if args.generator not in GENERATORS:
-        raise InputError("--generator: expected {}, got {!r}".format(" | ".join(GENERATORS), args.generator))
-    if args.worlds < 1 or args.jobs < 1:
-        raise InputError("--worlds and --jobs must be >= 1")
-    planners = list(dict.fromkeys(args.planner or ["smartbsp"]))
-    cfg = _config(args)
-    models = args.models
-    if "smartbsp" in planners:  # fail now, in one line, rather than in every worker
-        from deploy.stack import load_actors_once, models_label
-        from twin.closed_loop import planner_spec
-        from twin.generators import generate
-
-        actors = load_actors_once(args.models, planner_spec(generate(args.generator, args.seed)))
-        models = args.models if args.models is not None else models_label(actors.folder)
-    names = [f"{args.generator}_seed{args.seed + i}" for i in range(args.worlds)]
-    results: Dict[str, Dict[str, Dict[str, Any]]] = {}
-    t0 = time.perf_counter()
-    ctx = multiprocessing.get_context("spawn")
-    for planner in planners:
-        results[planner] = {}
-        todo = []
-        for i, name in enumerate(names):
-            out_dir = os.path.join(args.out, planner, name)
-            done = _read_result(os.path.join(out_dir, "result.json"))
-            if done is not None:
-                results[planner][name] = done
-            else:
-                todo.append(SweepTask(args.generator, args.seed + i, planner, args.models, args.vehicle,
-                                      args.tracker, cfg, out_dir))
-        if len(todo) < len(names):
-            log.info("%s: %d of %d runs already finished in %s, skipped", planner, len(names) - len(todo),
-                     len(names), args.out)
-        bar = tqdm(total=len(names), initial=len(names) - len(todo), desc=planner, unit="world")
-        if args.jobs == 1 or len(todo) <= 1:
-            for task in todo:
-                data = sweep_task(task)
-                results[planner][data["world"]] = data
+            for i, data in run_on_ray(sweep_task, [tasks[i] for i in todo], todo, jobs, address):
+                results[i] = data
+                bar.update(1)
+        elif jobs == 1 or len(todo) <= 1:
+            for i in todo:
+                results[i] = sweep_task(tasks[i])
                 bar.update(1)
         else:
-            with ctx.Pool(min(args.jobs, len(todo)), initializer=_worker_init,
-                          initargs=(logging.WARNING,)) as pool:
-                for data in pool.imap_unordered(sweep_task, todo):
-                    results[planner][data["world"]] = data
+            ctx = multiprocessing.get_context("spawn")
+            with ctx.Pool(min(jobs, len(todo)), initializer=_worker_init, initargs=(logging.WARNING,)) as pool:
+                for i, data in pool.imap_unordered(_indexed_task, [(i, tasks[i]) for i in todo]):
+                    results[i] = data
                     bar.update(1)
+    finally:
         bar.close()
+    return results  # type: ignore[return-value]
+
+
+def _check_models(models: Optional[str], planners: Sequence[str], world: World) -> Optional[str]:
+    """Load the actors once here (a bad folder fails now, in one line, not in every worker);
+    returns how the summary names the folder."""
+    if "smartbsp" not in planners:
+        return models
+    from deploy.stack import load_actors_once, models_label
+    from twin.closed_loop import planner_spec
+
+    actors = load_actors_once(models, planner_spec(world))
+    return models if models is not None else models_label(actors.folder)
+
+
+def _sweep(args) -> int:
+    from twin.generators import GENERATORS
+
+    if (args.generator is None) == (not args.world):
+        raise InputError("give either --generator NAME or --world WORLD (repeatable)")
+    if args.generator is not None and args.generator not in GENERATORS:
+        raise InputError("--generator: expected {}, got {!r}".format(" | ".join(GENERATORS), args.generator))
+    if args.worlds < 1:
+        raise InputError("--worlds must be >= 1")
+    planners = list(dict.fromkeys(args.planner or ["smartbsp"]))
+    cfg = _config(args)
+    if args.generator is not None:
+        specs = [f"{args.generator}:{args.seed + i}" for i in range(args.worlds)]
+        seeds = [args.seed + i for i in range(args.worlds)]
+        over: Dict[str, Any] = {}
+    else:
+        specs, seeds = list(args.world), [args.seed] * len(args.world)
+        over = {"start": tuple(args.start) if args.start else None, "goal": tuple(args.goal) if args.goal else None,
+                "goal_tolerance": args.goal_tolerance, "time_limit": args.time_limit,
+                "skip_unsupported": args.skip_unsupported}
+    worlds = [resolve_world(spec, **over)[0] if args.world else None for spec in specs]  # bad files fail now
+    first = worlds[0] if args.world else resolve_world(specs[0])[0]
+    models = _check_models(args.models, planners, first)
+    names = [w.name for w in worlds] if args.world else [f"{args.generator}_seed{s}" for s in seeds]
+    if len(set(names)) < len(names):
+        raise InputError("--world: two worlds have the same name ({})".format(", ".join(names)))
+    t0 = time.perf_counter()
+    tasks = [SweepTask(spec, seed, planner, args.models, args.vehicle, args.tracker, cfg,
+                       os.path.join(args.out, planner, name), **over)
+             for planner in planners for spec, seed, name in zip(specs, seeds, names)]
+    rows = run_tasks(tasks, args.jobs, args.engine, args.address, desc="sweep")
+    results: Dict[str, Dict[str, Dict[str, Any]]] = {p: {} for p in planners}
+    for task, data in zip(tasks, rows):
+        results[task.planner][data["world"]] = data
     summary = summarize(results, names)
-    summary.update({"generator": args.generator, "worlds": args.worlds, "seed": args.seed, "jobs": args.jobs,
-                    "models": models, "tracker": args.tracker, "vehicle": args.vehicle,
+    summary.update({"generator": args.generator, "worlds": len(names), "seed": args.seed, "jobs": args.jobs,
+                    "engine": args.engine, "models": models, "tracker": args.tracker, "vehicle": args.vehicle,
+                    "world_files": list(args.world) if args.world else None,
                     "wall_time_s": round(time.perf_counter() - t0, 1)})
     write_json_atomic(os.path.join(args.out, "summary.json"), summary)
     md = summary_markdown(summary)

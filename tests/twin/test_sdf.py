@@ -1,4 +1,5 @@
 """Gazebo SDF worlds: hand-written snippets whose obstacle positions are worked out by hand."""
+import json
 import logging
 import math
 import os
@@ -129,3 +130,14 @@ def test_barn_world_loads_every_cylinder():
     assert len(w.obstacles) == len(expected) == 209
     assert all(isinstance(o, Circle) and o.radius == 0.075 for o in w.obstacles)
     assert [o.center for o in w.obstacles] == [(float(x), float(y)) for x, y in expected]
+
+
+def test_sweep_takes_sdf_worlds(tmp_path):
+    path = tmp_path / "pillar.sdf"
+    path.write_text(_sdf(GROUND + _model("pillar", "1.5 0.6 0.5 0 0 0", CYL)))
+    out = tmp_path / "sweep"
+    assert main(["twin", "sweep", "--world", str(path), "--start", "0", "0", "0", "--goal", "3", "0",
+                 "--planner", "exact", "--max-time", "1", "--out", str(out)]) == 0
+    res = json.loads((out / "exact" / "pillar" / "result.json").read_text())
+    assert res["world_file"] == str(path) and res["outcome"] == "timeout"
+    assert main(["twin", "sweep", "--world", str(path), "--planner", "exact", "--out", str(out / "x")]) == 2
