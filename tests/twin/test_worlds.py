@@ -210,3 +210,31 @@ def test_obstacles_in_pybullet_are_hit_by_lidar_and_contacts(client):
                 hit = True
                 break
         assert hit and twin.clearance() < 0.01
+
+
+def test_many_circles_become_compound_bodies_that_rays_and_contacts_still_see(client):
+    from smartbsp.lidar import LidarParams
+    from twin.bullet_world import COMPOUND_ABOVE
+    from twin.sim import Twin, TwinConfig
+
+    # a BARN-like row of 100 pillars (r 0.1 m) along y = 1, every 0.5 m, and one dead ahead at x = 2
+    pillars = tuple(Circle((0.5 * i - 20.0, 1.0), 0.1) for i in range(100)) + (Circle((2.0, 0.0), 0.1),)
+    assert len(pillars) > COMPOUND_ABOVE
+    world = World(name="pillars", start=(0.0, 0.0, 0.0), goal=(3.0, 0.0), obstacles=pillars)
+    lidar = LidarParams(beams=4, fov_deg=360, mount_x_m=0.0, mount_yaw_rad=0.0)  # beams -180, -90, 0, 90 deg
+    with Twin(world, TwinConfig(lidar=lidar), client=client) as twin:
+        assert len(twin.obstacle_ids) == 7  # 101 circles in compounds of at most 16
+        twin.vehicle.set_pose((0.5, 0.0, 0.0))  # the pillar at x = 0.5 is straight to the left
+        ranges = twin.scan().ranges
+        assert ranges[3] == pytest.approx(0.9, abs=5e-3) and ranges[2] == pytest.approx(1.4, abs=5e-3)
+        for x in (-20.0, -5.0, 10.0, 29.5):  # every pillar is there, first to last
+            hit = twin.client.rayTest([x, 0.0, 0.2], [x, 2.0, 0.2])[0]
+            assert hit[0] >= 0 and hit[2] * 2.0 == pytest.approx(0.9, abs=5e-3)
+        twin.command(0.3, 0.0)
+        hit = False
+        for _ in range(500):
+            twin.step_control()
+            if twin.collided():
+                hit = True
+                break
+        assert hit and twin.pose()[0] > 1.5 and twin.clearance() < 0.01
