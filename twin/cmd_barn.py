@@ -5,7 +5,7 @@
                      [--engine local|ray] [--json FILE] [--out DIR]
 
 Each run writes OUT/<planner>/world_K_run_R/result.json and path.png as it finishes (re-running
-skips finished runs, on either engine), then OUT/barn.json (or --json FILE) and OUT/barn.md: per
+skips finished runs, on either engine), then OUT/barn.json (or --json FILE) and barn.md beside it: per
 world and mean over worlds, the challenge's columns (success, collision, timeout, time, metric)
 and this project's (min clearance, blocked plans, recoveries), with the sensor that ran.
 OUT defaults to runs/barn/<vehicle>. See docs/twin.md, "BARN".
@@ -104,8 +104,7 @@ def run_barn(args) -> int:
     json_path = args.json or os.path.join(out, "barn.json")
     write_json_atomic(json_path, summary)
     text = "\n".join(md)
-    write_text_atomic(os.path.join(os.path.dirname(os.path.abspath(json_path)), "barn.md")
-                      if args.json else os.path.join(out, "barn.md"), text)
+    write_text_atomic(os.path.splitext(json_path)[0] + ".md", text)
     for line in text.splitlines():
         log.info("%s", line)
     return 0
