@@ -598,3 +598,40 @@ def free_path_exists(world: World, clearance_m: float, resolution_m: float = 0.0
 
     labels, _ = ndimage.label(free, structure=np.ones((3, 3), dtype=int))
     return bool(labels[s] == labels[g])
+
+
+def footprint_path_exists(world: World, clearance_m: float, resolution_m: float = 0.05,
+                          margin_m: float = 1.0) -> bool:
+    """Whether start and goal are connected on an occupancy grid of the world (cells whose centre
+    lies inside an obstacle) inflated by `clearance_m`: free cells are at least clearance_m +
+    resolution_m from every occupied cell centre (the extra cell keeps it conservative), found by
+    a Euclidean distance transform and an 8-connected labelling. Much faster than
+    `free_path_exists` on worlds of many obstacles; used by the generators of docs/worlds.md."""
+    from scipy import ndimage
+
+    xmin, ymin, xmax, ymax = world.bounds(margin_m)
+    xs = np.arange(xmin, xmax + resolution_m, resolution_m)
+    ys = np.arange(ymin, ymax + resolution_m, resolution_m)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    occupied = np.zeros(gx.shape, dtype=bool)
+    for o in world.obstacles:  # each obstacle tests only the cells of its bounding box
+        lo, hi = (np.asarray(o.center) - o.radius, np.asarray(o.center) + o.radius) if isinstance(o, Circle) \
+            else (o.outline().min(axis=0), o.outline().max(axis=0))
+        i0, j0 = np.maximum(np.floor((lo - (xmin, ymin)) / resolution_m).astype(int), 0)
+        i1, j1 = np.minimum(np.ceil((hi - (xmin, ymin)) / resolution_m).astype(int) + 1, gx.shape)
+        sub = np.stack([gx[i0:i1, j0:j1].ravel(), gy[i0:i1, j0:j1].ravel()], axis=1)
+        if isinstance(o, Circle):
+            inside = np.hypot(sub[:, 0] - o.center[0], sub[:, 1] - o.center[1]) <= o.radius
+        else:
+            inside = points_in_polygon(sub, o.outline())
+        occupied[i0:i1, j0:j1] |= inside.reshape(i1 - i0, j1 - j0)
+    free = ndimage.distance_transform_edt(~occupied, sampling=resolution_m) >= clearance_m + resolution_m
+
+    def cell(p):
+        return (int(round((p[0] - xmin) / resolution_m)), int(round((p[1] - ymin) / resolution_m)))
+
+    s, g = cell(world.start), cell(world.goal)
+    if not free[s] or not free[g]:
+        return False
+    labels, _ = ndimage.label(free, structure=np.ones((3, 3), dtype=int))
+    return bool(labels[s] == labels[g])

@@ -1,12 +1,24 @@
 """World files, map_server maps, geometry, generators, and obstacles as PyBullet bodies."""
 import json
 import math
+import os
 
 import numpy as np
 import pytest
 
 from smartbsp.errors import InputError
-from twin.generators import GENERATORS, SHIPPED_SEEDS, SOLVABLE_CLEARANCE_M, generate, shipped_world_path
+from twin.generators import (
+    CLUTTER_CELL_M,
+    FOOTPRINT_CLEARANCE_M,
+    GENERATORS,
+    SHIPPED_SEEDS,
+    SOLVABLE_CLEARANCE,
+    SOLVABLE_CLEARANCE_M,
+    WORLDS_DIR,
+    generate,
+    scenario2_paper,
+    shipped_world_path,
+)
 from twin.world import (
     Box,
     Circle,
@@ -14,6 +26,7 @@ from twin.world import (
     World,
     WorldError,
     WorldGeometry,
+    footprint_path_exists,
     free_path_exists,
     load_map_world,
     load_world,
@@ -166,12 +179,48 @@ def test_generators_are_deterministic_solvable_and_shipped(name):
     a, b, c = generate(name, 11), generate(name, 11), generate(name, 12)
     assert a == b
     assert a != c
-    assert free_path_exists(a, SOLVABLE_CLEARANCE_M)
+    clearance = SOLVABLE_CLEARANCE[name]
+    check = free_path_exists if clearance == SOLVABLE_CLEARANCE_M else footprint_path_exists
+    assert check(a, clearance)
     geom = WorldGeometry(a)
-    # start and goal are well clear of obstacles (the car's half-length plus margin)
-    assert geom.distance(np.array([a.start[:2], a.goal])).min() > 0.5
+    # start and goal are clear of obstacles: 0.5 m (the car's half-length plus margin), in a
+    # corridor at least the solvability clearance
+    assert geom.distance(np.array([a.start[:2], a.goal])).min() > (clearance if name == "corridor" else 0.5)
     for seed in SHIPPED_SEEDS:
         assert load_world(shipped_world_path(name, seed)) == generate(name, seed)
+
+
+def test_footprint_path_check_against_a_gap_computed_by_hand():
+    # a wall across the way with a 0.6 m gap: passable for clearances below 0.3 m less one 5 cm
+    # cell (the check is conservative by a cell), closed above 0.3 m
+    wall = (Box((2.0, 2.8), (0.2, 5.0)), Box((2.0, -2.8), (0.2, 5.0)))
+    sides = (Box((2.0, 5.4), (6.0, 0.2)), Box((2.0, -5.4), (6.0, 0.2)),  # a closed room around it
+             Box((-1.0, 0.0), (0.2, 11.0)), Box((5.0, 0.0), (0.2, 11.0)))
+    w = World(name="gap", start=(0.0, 0.0, 0.0), goal=(4.0, 0.0), obstacles=wall + sides)
+    assert footprint_path_exists(w, 0.2) and footprint_path_exists(w, 0.24)
+    assert not footprint_path_exists(w, 0.31) and not footprint_path_exists(w, 0.5)
+    assert FOOTPRINT_CLEARANCE_M == pytest.approx(math.hypot(0.24, 0.17) / 2 + 0.05, abs=1e-3)
+
+
+def test_new_generators_settings():
+    paper = scenario2_paper()
+    assert load_world(os.path.join(WORLDS_DIR, "scenario2_paper.json")) == paper
+    assert paper.obstacles == (Box((10.0, 0.0), (4.0, 20.0), 0.0),) and paper.goal_tolerance == 3.0
+    assert (paper.start, paper.goal) == ((0.0, 0.0, 0.0), (20.0, 0.0))
+    dense = generate("scenario1_dense", 0)
+    assert 18 <= len(dense.obstacles) <= 26
+    for seed in range(3):
+        wall = generate("long_wall", seed).obstacles[0]
+        assert 5.0 <= wall.size[0] <= 20.0
+        assert math.radians(30) <= wall.yaw <= math.radians(150)
+        # the straight line y = 0 crosses the wall's centreline within its length
+        t = -wall.center[1] / math.sin(wall.yaw)
+        assert abs(t) <= wall.size[0] / 2.0
+        clutter = generate("clutter", seed)
+        cells = sum(o.size[0] * o.size[1] for o in clutter.obstacles[:-2]) / CLUTTER_CELL_M ** 2
+        assert 0.10 * 44 * 20 - 30 <= cells <= 0.35 * 44 * 20 + 1  # 10-35% fill, less what start/goal cleared
+        walls = [o for o in generate("corridor", seed).obstacles if isinstance(o, Polygon)]
+        assert len(walls) == 2
 
 
 def test_generated_worlds_have_the_papers_settings():
