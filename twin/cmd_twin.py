@@ -404,7 +404,10 @@ def summary_markdown(summary: Dict[str, Any]) -> str:
     def num(x, fmt="{:.3f}"):
         return "-" if x is None else fmt.format(x)
 
-    lines = [f"Sweep: {summary.get('generator')} x {summary.get('worlds')} worlds from seed {summary.get('seed')}",
+    head = (f"Sweep: {summary.get('generator')} x {summary.get('worlds')} worlds from seed {summary.get('seed')}"
+            if summary.get("generator") else "Sweep: {} (LiDAR seed {})".format(
+                ", ".join(summary.get("world_files") or []), summary.get("seed")))
+    lines = [head,
              "", "| | " + " | ".join(planners) + " |", "| --- |" + " --- |" * len(planners),
              row("success (reached, no collision)", lambda r: "{} / {} ({:.1%})".format(
                  r["success"], r["runs"], r["success_rate"] or 0.0)),
