@@ -17,6 +17,7 @@ from dataclasses import replace
 from typing import Any, Dict, List
 
 from deploy.stack import PLANNERS, TRACKERS
+from smartbsp import validate as v
 from smartbsp.errors import InputError
 from smartbsp.files import write_json_atomic, write_text_atomic
 from twin import barn
@@ -32,7 +33,8 @@ def add_barn_arguments(p) -> None:
     p.add_argument("--dir", required=True, metavar="DIR",
                    help="the BARN worlds: world_K.world and path_files/path_K.npy")
     p.add_argument("--worlds", default="all", help="'all' (the 50 test worlds 0, 6, ..., 294) or e.g. 0,6,12")
-    p.add_argument("--runs", type=int, default=1, help="runs per world (LiDAR noise seeds 0..N-1; default 1)")
+    p.add_argument("--runs", type=v.integer(1, 1000), default=1,
+                   help="runs per world (LiDAR noise seeds 0..N-1; default 1)")
     p.add_argument("--planner", action="append", choices=PLANNERS,
                    help="planner; repeat to run several (default smartbsp)")
     p.add_argument("--vehicle", choices=VEHICLES, default="jetracer", help="default jetracer")
@@ -40,7 +42,7 @@ def add_barn_arguments(p) -> None:
                    help="ONNX models folder (default: the shipped models for the planner's grid)")
     p.add_argument("--tracker", choices=TRACKERS, default=None,
                    help="path tracker (default: the vehicle's, pure_pursuit for the JetRacer, pid for the robots)")
-    p.add_argument("--max-time", type=float,
+    p.add_argument("--max-time", type=v.POSITIVE,
                    help="cap on simulated seconds below the protocol's 100 s (a shortened run; for tests)")
     add_engine_arguments(p)
     p.add_argument("--json", metavar="FILE", help="summary JSON (default OUT/barn.json)")

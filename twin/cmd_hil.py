@@ -2,6 +2,8 @@
 
   smartbsp hil WORLD [--bridge serial|can] [--models DIR] [--planner smartbsp|exact]
                      [--tracker pure_pursuit|pid] [--speed V] [--max-time T] [--stuck-time T] [--out DIR]
+                     [--log FILE | --no-log]
+                     [--fault KIND[@T][:PARAM] ...]
 
 What runs: the vehicle side is exactly what `smartbsp drive` runs on the Jetson (deploy.drive with
 the real motor bridge and the real RPLIDAR driver, the ONNX actors or the exact planner); the
@@ -20,22 +22,55 @@ emulators on the same wire protocols:
 Everything runs on the wall clock, so a run takes as long as the drive (real_time_factor ~1).
 The outcome is judged on the twin's ground truth, as in `smartbsp twin run` (collision, reached,
 stuck, timeout after the world's time_limit or --max-time seconds of wall time). Writes
-OUT/result.json (the keys of `twin run` plus HIL extras, docs/twin.md) and OUT/path.png; OUT
-defaults to runs/hil/<world name>. Exit status: 0 reached, 1 not reached (or the rig failed),
+OUT/result.json (the keys of `twin run` plus HIL extras, docs/twin.md), OUT/path.png and the
+vehicle side's MCAP log OUT/run.mcap (docs/logs.md); OUT defaults to runs/hil/<world name>.
+Exit status: 0 reached, 1 not reached (or the rig failed),
 2 invalid input. The car always ends stopped: zero speed, centred steering.
+
+--fault injects a fault T seconds into the run (default 1 s; repeatable) where a real one would
+happen: on the emulated devices and their links, on the twin's world, or on the drive process
+(kill-drive runs the drive loop as a `smartbsp drive` process of its own). result.json then lists,
+per fault, when it was injected, when the car noticed, when the twin's wheels reached zero speed
+and whether the car drove on (docs/faults.md has the kinds and the watchdog bounding each):
+{kinds}
 
 WORLD is a world file (.json/.yaml), a generator spec NAME:SEED, or a map_server YAML or Gazebo
 SDF world (.world/.sdf) with --start X Y YAW --goal X Y. See docs/twin.md, "Hardware in the loop".
 """
 import logging
-import os
 
 log = logging.getLogger("smartbsp.hil")
 
 
+def _fault_lines() -> str:
+    from twin.faults import KINDS
+
+    return "\n".join(f"  {k.name:<17}{(':' + k.param) if k.param else '':<12} {k.what}" for k in KINDS.values())
+
+
+__doc__ = __doc__.replace("{kinds}", _fault_lines())
+
+
+def _fault(text: str):
+    import argparse
+
+    from smartbsp.errors import InputError
+    from twin.faults import parse_fault
+
+    try:
+        return parse_fault(text)
+    except InputError as exc:  # argparse shows this message (its own for a ValueError would hide it)
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def add_arguments(parser) -> None:
+    """Every value is checked here, as the arguments are parsed: a bad one exits with status 2
+    before the twin starts or any port opens."""
+    from deploy.runlog import add_log_arguments
     from deploy.stack import PLANNERS, TRACKERS
-    from twin.cmd_twin import WORLD_HELP, add_skip_unsupported
+    from smartbsp import validate as v
+    from smartbsp.vehicle import JETRACER
+    from twin.cmd_twin import WORLD_HELP, add_map_world_arguments
     from twin.hil import BRIDGES, HilConfig
 
     d = HilConfig()
@@ -47,32 +82,42 @@ def add_arguments(parser) -> None:
     parser.add_argument("--planner", choices=PLANNERS, default="smartbsp", help="default smartbsp")
     parser.add_argument("--tracker", choices=TRACKERS, default=d.tracker,
                         help=f"path tracker (default {d.tracker}, as `smartbsp drive`)")
-    parser.add_argument("--speed", type=float, default=d.speed_mps, help=f"cruise speed, m/s (default {d.speed_mps})")
-    parser.add_argument("--max-time", type=float, help="cap on wall-clock seconds (below the world's time limit)")
-    parser.add_argument("--stuck-time", type=float, default=d.stuck_time_s,
+    parser.add_argument("--speed", type=v.real(0.0, JETRACER.max_speed_mps, lo_open=True), default=d.speed_mps,
+                        help=f"cruise speed, m/s, in (0, {JETRACER.max_speed_mps:g}] (default {d.speed_mps})")
+    parser.add_argument("--max-time", type=v.POSITIVE, help="cap on wall-clock seconds (below the world's time limit)")
+    parser.add_argument("--stuck-time", type=v.POSITIVE, default=d.stuck_time_s,
                         help="seconds without 0.05 m of progress that end a run as stuck (default 10)")
-    parser.add_argument("--seed", type=int, default=0, help="LiDAR noise seed (default 0)")
-    parser.add_argument("--out", metavar="DIR", help="output folder (default runs/hil/<world name>)")
-    parser.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "YAW"), help="start, map and SDF worlds")
-    parser.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="goal, map and SDF worlds")
-    parser.add_argument("--goal-tolerance", type=float, default=0.5, help="map and SDF worlds: goal tolerance (m)")
-    parser.add_argument("--time-limit", type=float, default=120.0, help="map and SDF worlds: time limit (s)")
-    add_skip_unsupported(parser)
+    parser.add_argument("--seed", type=v.SEED, default=0, help="LiDAR noise seed (default 0)")
+    parser.add_argument("--out", metavar="DIR", type=v.OUT_DIR,
+                        help="output folder (default runs/hil/<world name>, made a safe folder name)")
+    add_map_world_arguments(parser)
+    add_log_arguments(parser)
+    parser.add_argument("--deskew", action="store_true",
+                        help="the drive loop de-skews its scans (default off, as `smartbsp drive`; docs/vehicle.md)")
+    parser.add_argument("--end-when-settled", type=v.POSITIVE, metavar="SECONDS",
+                        help="end the run (as a timeout) SECONDS after every fault has settled: the car stopped "
+                             "and, where the fault goes away, drove again (docs/faults.md)")
+    parser.add_argument("--fault", dest="faults", action="append", type=_fault, default=[],
+                        metavar="KIND[@T][:PARAM]",
+                        help="inject a fault at T s into the run (default 1; repeatable); kinds above")
 
 
 def run(args) -> int:
     from deploy.bridge import sigterm_raises
-    from twin.cmd_twin import resolve_world, summary_line
+    from deploy.runlog import log_path_for
+    from twin.cmd_twin import output_folder, resolve_world, summary_line
     from twin.hil import HilConfig, HilError, hil_run, write_hil
 
     world, source = resolve_world(args.world, args.start, args.goal, args.goal_tolerance, args.time_limit,
                                   args.skip_unsupported)
     config = HilConfig(bridge=args.bridge, tracker=args.tracker, speed_mps=args.speed, max_time_s=args.max_time,
-                       stuck_time_s=args.stuck_time)
-    out = args.out or os.path.join("runs", "hil", world.name)
+                       stuck_time_s=args.stuck_time, faults=tuple(args.faults), deskew=args.deskew,
+                       end_when_settled_s=args.end_when_settled)
+    out = output_folder(args.out, world, "hil")
     try:
         with sigterm_raises():
-            result = hil_run(world, args.models, args.planner, config, seed=args.seed, world_file=source)
+            result = hil_run(world, args.models, args.planner, config, seed=args.seed, world_file=source,
+                             log_path=log_path_for(args, out))
     except HilError as exc:
         log.error("%s (the car was stopped)", exc)
         return 1

@@ -6,6 +6,7 @@ is a context manager that sends a stop when it closes. docs/protocols.md describ
 """
 import contextlib
 import logging
+import os
 import signal
 import threading
 from typing import Iterator, Optional
@@ -22,9 +23,11 @@ from .base import (
     Odometry,
     SentCommand,
 )
+from .calibration import BoardCalibration, load_board_calibration
 from .serial_bridge import SerialBridge
 
 __all__ = [
+    "BoardCalibration",
     "BridgeDisconnectedError",
     "BridgeError",
     "BridgeParams",
@@ -34,6 +37,8 @@ __all__ = [
     "Odometry",
     "SentCommand",
     "SerialBridge",
+    "check_bridge_spec",
+    "load_board_calibration",
     "make_bridge",
     "parse_bridge_spec",
     "sigterm_raises",
@@ -42,6 +47,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 SCHEMES = ("serial", "can")
+NET_DEVICES = "/sys/class/net"  # socketcan channels are network interfaces
 
 
 def parse_bridge_spec(spec: str):
@@ -71,17 +77,51 @@ def parse_bridge_spec(spec: str):
     return ("can", interface, channel)
 
 
+def check_bridge_spec(spec: str, what: Optional[str] = "--bridge") -> str:
+    """`spec` if a bridge can be built from it, else BridgeSpecError at once (an InputError): the
+    scheme and form (`parse_bridge_spec`), a CAN interface python-can knows, and for socketcan a
+    network interface that exists. A serial device that is missing is not refused: the bridge
+    waits for it (a USB adapter plugged in late). `smartbsp.validate.argtype(check_bridge_spec)`
+    is its argparse type."""
+    try:
+        parsed = parse_bridge_spec(spec)
+    except BridgeSpecError as exc:
+        raise BridgeSpecError(f"{what}: {exc}" if what else str(exc)) from None
+    if parsed[0] == "can":
+        interface, channel = parsed[1], parsed[2]
+        problem = None
+        try:
+            from can.interfaces import VALID_INTERFACES
+        except ImportError:
+            problem = "CAN bridges need python-can (pip install smartbsp[deploy])"
+        else:
+            if interface not in VALID_INTERFACES:
+                problem = "unknown python-can interface {!r} (known: {})".format(
+                    interface, ", ".join(sorted(VALID_INTERFACES)))
+            elif interface == "socketcan" and os.path.isdir(NET_DEVICES) and \
+                    not os.path.exists(os.path.join(NET_DEVICES, channel)):
+                problem = f"no network interface {channel!r} (ip link show; bring it up with ip link set {channel} up)"
+        if problem:
+            raise BridgeSpecError(f"{what}: bridge spec {spec!r}: {problem}" if what
+                                  else f"bridge spec {spec!r}: {problem}")
+    return spec
+
+
 def make_bridge(
     spec: str,
     vehicle: Optional[VehicleParams] = None,
     params: Optional[BridgeParams] = None,
     bitrate: int = 500000,
+    calibration: Optional[BoardCalibration] = None,
 ) -> MotorBridge:
     """A bridge (not yet open: use ``with make_bridge(spec) as bridge:``) for ``spec``
-    (see :func:`parse_bridge_spec`). ``bitrate`` is the CAN bit rate where the interface sets it."""
-    parsed = parse_bridge_spec(spec)
+    (see :func:`parse_bridge_spec`). ``bitrate`` is the CAN bit rate where the interface sets it;
+    ``calibration`` the serial board's parameters and coefficients (default the vendor's)."""
+    parsed = parse_bridge_spec(check_bridge_spec(spec, None))
     if parsed[0] == "serial":
-        return SerialBridge(parsed[1], vehicle=vehicle, params=params)
+        return SerialBridge(parsed[1], vehicle=vehicle, params=params, calibration=calibration)
+    if calibration is not None:
+        raise BridgeSpecError(f"bridge spec {spec!r}: a board calibration is for the serial JetRacer board only")
     from .can_bridge import CanBridge  # python-can and cantools only when asked for
 
     return CanBridge(parsed[1], parsed[2], vehicle=vehicle, params=params, bitrate=bitrate)

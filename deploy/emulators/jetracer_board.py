@@ -8,6 +8,12 @@ every ``status_period_s`` sends a 45-byte status frame built by a state callback
 
 ``command`` is the effective command (zero after a watchdog stop). :class:`KinematicBoardModel`
 is a ready-made callback (a unicycle integrating vx and yaw rate); the twin passes its own.
+
+It checks the host's parameters (0x12) and steering coefficients (0x13): values outside the
+published driver's ranges (kp, ki, kd 0..2000, servo_bias -500..500, linear correction > 0) or
+non-finite coefficients are refused (``config_rejects``, not applied); ``config_frames`` keeps
+every such frame as received and ``velocity_before_config`` counts velocity frames that came
+before both (the vendor's driver sends both before it drives).
 """
 import collections
 import logging
@@ -17,6 +23,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Optional
 
+from deploy.bridge.calibration import check_board_params
 from deploy.bridge.jetracer_protocol import (
     TYPE_COEFFICIENTS,
     TYPE_PARAMS,
@@ -87,8 +94,10 @@ class EmulatedJetRacerBoard(EmulatedDevice):
     """The board's side of the serial line. ``start()`` (or ``with``) runs it in a thread.
 
     Test hooks: ``silent`` (stop sending status while still obeying commands), ``inject(bytes)``
-    (garbage on the line), ``link.unplug()/replug()`` (a port that disappears). Received frames
-    are kept in ``velocity_log`` (bounded) with their arrival time."""
+    (garbage on the line), ``reset(boot_s)`` (the board reboots: wheels stopped at once, deaf and
+    silent for ``boot_s``, then status again with the odometry restarted through ``on_reset``),
+    ``link.unplug()/replug()`` (a port that disappears). Received frames are kept in
+    ``velocity_log`` (bounded) with their arrival time."""
 
     device_name = "emulated JetRacer board"
 
@@ -100,6 +109,7 @@ class EmulatedJetRacerBoard(EmulatedDevice):
         status_period_s: float = 0.02,
         clock: Callable[[], float] = time.monotonic,
         log_size: int = 10000,
+        on_reset: Optional[Callable[[], None]] = None,
     ):
         super().__init__()
         if not watchdog_s > 0 or not status_period_s > 0:
@@ -113,6 +123,9 @@ class EmulatedJetRacerBoard(EmulatedDevice):
         self.silent = False
         self.params = None  # type: Optional[BoardParams]
         self.coefficients = None  # type: Optional[SteeringCoefficients]
+        self.config_frames = []  # type: List[bytes]  # 0x12 / 0x13 frames as received
+        self.config_rejects = 0
+        self.velocity_before_config = 0
         self.velocity_log = collections.deque(maxlen=log_size)  # type: Deque[BoardCommand]
         self.watchdog_trips = 0
         self.status_sent = 0
@@ -120,6 +133,21 @@ class EmulatedJetRacerBoard(EmulatedDevice):
         self._tripped = True
         self._lock = threading.Lock()
         self._pending = bytearray()
+        self.on_reset = on_reset
+        self.resets = 0
+        self._booting_until = -math.inf
+
+    def reset(self, boot_s: float = 0.3) -> None:
+        """Reboot now: the command and the decoder's state are lost (the wheels stop), nothing is
+        read or sent for ``boot_s``, and the odometry restarts from zero (``on_reset``)."""
+        self._last = BoardCommand()
+        self._tripped = True
+        self.decoder = FrameDecoder()
+        self._booting_until = self._clock() + boot_s
+        self.resets += 1
+        if self.on_reset is not None:
+            self.on_reset()
+        log.info("emulated board: reset (booting for %.2f s)", boot_s)
 
     def _release(self) -> None:
         self.link.close()
@@ -152,10 +180,24 @@ class EmulatedJetRacerBoard(EmulatedDevice):
                 log.debug("emulated board: commands resumed")
             self._tripped = False
             self.velocity_log.append(cmd)
-        elif frame.type == TYPE_PARAMS:
-            self.params = decode_params(frame.payload)
-        elif frame.type == TYPE_COEFFICIENTS:
-            self.coefficients = decode_coefficients(frame.payload)
+            if self.params is None or self.coefficients is None:
+                self.velocity_before_config += 1
+        elif frame.type in (TYPE_PARAMS, TYPE_COEFFICIENTS):
+            self.config_frames.append(frame.raw)
+            try:
+                if frame.type == TYPE_PARAMS:
+                    params = decode_params(frame.payload)
+                    check_board_params(params)
+                    self.params = params
+                else:
+                    coefficients = decode_coefficients(frame.payload)
+                    for name in "abcd":
+                        if not math.isfinite(getattr(coefficients, name)):
+                            raise ValueError(f"steering coefficient {name} is not finite")
+                    self.coefficients = coefficients
+            except ValueError as exc:
+                self.config_rejects += 1
+                log.warning("emulated board: refused frame %s: %s", frame.raw.hex(" "), exc)
 
     def _run(self) -> None:
         next_status = self._clock()
@@ -164,7 +206,8 @@ class EmulatedJetRacerBoard(EmulatedDevice):
                 now = self._clock()
                 data = self.link.read(4096, max(0.0, min(next_status - now, 0.01)))
                 now = self._clock()
-                if data:
+                booting = now < self._booting_until
+                if data and not booting:
                     for frame in self.decoder.feed(data):
                         self._handle(frame, now)
                 if not self._tripped and now - self._last.stamp > self.watchdog_s:
@@ -179,10 +222,10 @@ class EmulatedJetRacerBoard(EmulatedDevice):
                     with self._lock:
                         out = bytes(self._pending)
                         self._pending.clear()
-                    if not self.silent:
+                    if not self.silent and not booting:
                         out += encode_status(status)
                         self.status_sent += 1
-                    if out:
+                    if out and not booting:
                         self.link.write(out)
         except BaseException as exc:  # noqa: BLE001 - stored and re-raised by close()
             self.error = exc
