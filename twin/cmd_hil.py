@@ -34,8 +34,8 @@ per fault, when it was injected, when the car noticed, when the twin's wheels re
 and whether the car drove on (docs/faults.md has the kinds and the watchdog bounding each):
 {kinds}
 
-WORLD is a world file (.json/.yaml), a generator spec NAME:SEED, or a map_server YAML with
---start X Y YAW --goal X Y. See docs/twin.md, "Hardware in the loop".
+WORLD is a world file (.json/.yaml), a generator spec NAME:SEED, or a map_server YAML or Gazebo
+SDF world (.world/.sdf) with --start X Y YAW --goal X Y. See docs/twin.md, "Hardware in the loop".
 """
 import logging
 
@@ -70,11 +70,11 @@ def add_arguments(parser) -> None:
     from deploy.stack import PLANNERS, TRACKERS
     from smartbsp import validate as v
     from smartbsp.vehicle import JETRACER
-    from twin.cmd_twin import add_map_world_arguments
+    from twin.cmd_twin import WORLD_HELP, add_map_world_arguments
     from twin.hil import BRIDGES, HilConfig
 
     d = HilConfig()
-    parser.add_argument("world", metavar="WORLD", help="world file, NAME:SEED generator spec, or map_server YAML")
+    parser.add_argument("world", metavar="WORLD", help=WORLD_HELP)
     parser.add_argument("--bridge", choices=BRIDGES, default=d.bridge,
                         help="motor link: serial (JetRacer board, 0xAA55 on a pty; default) or can (slcan over TCP)")
     parser.add_argument("--models", metavar="DIR",
@@ -108,7 +108,8 @@ def run(args) -> int:
     from twin.cmd_twin import output_folder, resolve_world, summary_line
     from twin.hil import HilConfig, HilError, hil_run, write_hil
 
-    world, source = resolve_world(args.world, args.start, args.goal, args.goal_tolerance, args.time_limit)
+    world, source = resolve_world(args.world, args.start, args.goal, args.goal_tolerance, args.time_limit,
+                                  args.skip_unsupported)
     config = HilConfig(bridge=args.bridge, tracker=args.tracker, speed_mps=args.speed, max_time_s=args.max_time,
                        stuck_time_s=args.stuck_time, faults=tuple(args.faults), deskew=args.deskew,
                        end_when_settled_s=args.end_when_settled)

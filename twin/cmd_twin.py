@@ -4,11 +4,14 @@
                           [--tracker pid|pure_pursuit] [--seed S] [--gui] [--out DIR] [--log FILE | --no-log]
   smartbsp twin sweep --generator scenario1 --worlds 100 --seed S --jobs N
                       [--planner smartbsp --planner exact] --out DIR
+  smartbsp twin sweep --world WORLD [--world WORLD ...] [--engine local|ray [--address ADDR]] ...
+  smartbsp twin barn --dir DIR [--worlds 0,6,12|all] ... (twin/cmd_barn.py)
   smartbsp twin ros WORLD [--rate FACTOR] [--exit-on-outcome] [ROS_ARG ...]
 
 WORLD is a world file (.json/.yaml), a generator spec NAME:SEED (e.g. scenario1:7), or a ROS
-map_server YAML with --start X Y YAW --goal X Y. `run` writes OUT/result.json, OUT/path.png and
-the run's MCAP log OUT/run.mcap (docs/logs.md; OUT defaults to runs/<world name>) and exits 0
+map_server YAML or Gazebo SDF world (.world/.sdf) with --start X Y YAW --goal X Y. `run` writes
+OUT/result.json, OUT/path.png and the run's MCAP log OUT/run.mcap (docs/logs.md; OUT defaults
+to runs/<world name>) and exits 0
 when the goal was reached, 1 when not, 2 on bad input. `ros` runs the twin as a ROS 1 simulator
 (scan, odom, tf, clock; cmd_vel in) for `smartbsp ros` or any other ROS planner (twin/ros_sim.py).
 `sweep` writes OUT/<planner>/<world>/result.json and path.png per run as it finishes (re-running
@@ -30,21 +33,23 @@ from deploy.stack import PLANNERS, TRACKERS
 from smartbsp import validate as v
 from smartbsp.errors import InputError
 from smartbsp.files import write_json_atomic, write_text_atomic
+from smartbsp.vehicle import VEHICLES
 from twin.closed_loop import ClosedLoopConfig, RunResult, run_closed_loop
 from twin.world import World
 
 log = logging.getLogger("smartbsp.twin")
 
+WORLD_HELP = "world file, NAME:SEED generator spec, map_server YAML, or Gazebo SDF world (.world/.sdf)"
 _SPEC = re.compile(r"^([a-z_0-9]+):(-?\d+)$")  # NAME:SEED (a negative seed is matched, to be refused by name)
 SWEEP_CONFIG = "sweep.json"
 SWEEP_FORMAT = "smartbsp.sweep/1"
 
 
 def add_arguments(parser) -> None:
-    sub = parser.add_subparsers(dest="twin_command", metavar="{run,sweep,ros}")
+    sub = parser.add_subparsers(dest="twin_command", metavar="{run,sweep,barn,ros}")
     sub.required = True
     run_p = sub.add_parser("run", help="drive one world; writes result.json and path.png")
-    run_p.add_argument("world", metavar="WORLD", help="world file, NAME:SEED generator spec, or map_server YAML")
+    run_p.add_argument("world", metavar="WORLD", help=WORLD_HELP)
     _common(run_p)
     run_p.add_argument("--seed", type=v.SEED, default=0, help="LiDAR noise seed (default 0)")
     run_p.add_argument("--gui", action="store_true", help="open the PyBullet window (paced at real time)")
@@ -53,14 +58,23 @@ def add_arguments(parser) -> None:
     add_map_world_arguments(run_p)
     add_log_arguments(run_p)
     sweep_p = sub.add_parser("sweep", help="many seeded worlds in parallel, summary table per planner")
-    sweep_p.add_argument("--generator", required=True, help="scenario1 | scenario2 | car_test1 | car_test2")
+    sweep_p.add_argument("--generator", help="a world generator (docs/worlds.md), e.g. scenario1 or clutter")
     sweep_p.add_argument("--worlds", type=v.integer(1, MAX_SWEEP_WORLDS), default=100,
-                         help="number of worlds (default 100)")
-    sweep_p.add_argument("--seed", type=v.SEED, default=1000, help="first world seed (world i: seed + i)")
-    sweep_p.add_argument("--jobs", type=v.integer(1, 256), default=1, help="parallel processes (default 1)")
+                         help="number of generated worlds (default 100)")
+    sweep_p.add_argument("--world", action="append", metavar="WORLD",
+                         help="instead of --generator: a world (" + WORLD_HELP + "); repeatable")
+    sweep_p.add_argument("--seed", type=v.SEED, default=1000,
+                         help="first world seed (world i: seed + i; also its LiDAR noise seed); with --world "
+                              "the LiDAR noise seed of every run")
+    add_engine_arguments(sweep_p)
     sweep_p.add_argument("--out", metavar="DIR", type=v.OUT_DIR, default=os.path.join("runs", "sweep"),
                          help="output folder (default runs/sweep)")
     _common(sweep_p, multi_planner=True)
+    add_map_world_arguments(sweep_p)
+    barn_p = sub.add_parser("barn", help="the BARN benchmark's 50 worlds under the challenge's protocol and metric")
+    from twin.cmd_barn import add_barn_arguments
+
+    add_barn_arguments(barn_p)
     ros_p = sub.add_parser("ros", help="the twin as a ROS 1 simulator: scan, odom, tf, clock out; cmd_vel in")
     ros_p.add_argument("world", metavar="WORLD", help="world file, NAME:SEED generator spec, or map_server YAML")
     ros_p.add_argument("--rate", type=v.NON_NEGATIVE, default=1.0,
@@ -78,11 +92,19 @@ MAX_SWEEP_WORLDS = 100_000
 
 
 def add_map_world_arguments(p) -> None:
-    """--start, --goal, --goal-tolerance, --time-limit: a map_server world's, checked as parsed."""
-    p.add_argument("--start", type=v.COORDINATE, nargs=3, metavar=("X", "Y", "YAW"), help="start pose, map worlds")
-    p.add_argument("--goal", type=v.COORDINATE, nargs=2, metavar=("X", "Y"), help="goal, map worlds")
-    p.add_argument("--goal-tolerance", type=v.POSITIVE, default=0.5, help="map worlds: goal tolerance, > 0 m")
-    p.add_argument("--time-limit", type=v.POSITIVE, default=120.0, help="map worlds: time limit, > 0 s")
+    """--start, --goal, --goal-tolerance, --time-limit: a map_server or SDF world's, checked as parsed;
+    --skip-unsupported for SDF worlds."""
+    p.add_argument("--start", type=v.COORDINATE, nargs=3, metavar=("X", "Y", "YAW"), help="start pose, map/SDF worlds")
+    p.add_argument("--goal", type=v.COORDINATE, nargs=2, metavar=("X", "Y"), help="goal, map/SDF worlds")
+    p.add_argument("--goal-tolerance", type=v.POSITIVE, default=0.5, help="map/SDF worlds: goal tolerance, > 0 m")
+    p.add_argument("--time-limit", type=v.POSITIVE, default=120.0, help="map/SDF worlds: time limit, > 0 s")
+    add_skip_unsupported(p)
+
+
+def add_skip_unsupported(p) -> None:
+    p.add_argument("--skip-unsupported", action="store_true",
+                   help="SDF worlds: skip models the twin cannot represent (meshes, <include>, non-static) "
+                        "with a warning, instead of refusing the world")
 
 
 def _common(p, multi_planner: bool = False) -> None:
@@ -93,7 +115,7 @@ def _common(p, multi_planner: bool = False) -> None:
                        help="planner; repeat to compare several side by side (default smartbsp)")
     else:
         p.add_argument("--planner", choices=PLANNERS, default="smartbsp", help="default smartbsp")
-    p.add_argument("--vehicle", choices=("jetracer", "diffdrive"), help="default: the world's, else jetracer")
+    p.add_argument("--vehicle", choices=tuple(VEHICLES), help="default: the world's, else jetracer")
     p.add_argument("--tracker", choices=TRACKERS, default=None,
                    help="path tracker (default: the vehicle's, as on the car: pure_pursuit for the JetRacer, "
                         "pid for the differential-drive robot)")
@@ -107,6 +129,10 @@ def run(args) -> int:
         return _run_one(args)
     if args.twin_command == "ros":
         return _ros(args)
+    if args.twin_command == "barn":
+        from twin.cmd_barn import run_barn
+
+        return run_barn(args)
     return _sweep(args)
 
 
@@ -132,8 +158,11 @@ def _ros(args) -> int:
 
 
 def resolve_world(spec: str, start: Optional[Sequence[float]] = None, goal: Optional[Sequence[float]] = None,
-                  goal_tolerance: float = 0.5, time_limit: float = 120.0) -> Tuple[World, Optional[str]]:
-    """(World, file or None) for a world file, a NAME:SEED generator spec, or a map_server YAML."""
+                  goal_tolerance: float = 0.5, time_limit: float = 120.0,
+                  skip_unsupported: bool = False) -> Tuple[World, Optional[str]]:
+    """(World, file or None) for a world file, a NAME:SEED generator spec, a map_server YAML or a
+    Gazebo SDF world (the last two with start and goal given)."""
+    from twin.sdf import is_sdf_path, load_sdf_world
     from twin.world import WorldError, load_map_world, load_world
 
     if not os.path.exists(spec):
@@ -150,8 +179,12 @@ def resolve_world(spec: str, start: Optional[Sequence[float]] = None, goal: Opti
         if start is None or goal is None:
             raise InputError(f"{spec}: a map_server map needs --start X Y YAW and --goal X Y")
         return load_map_world(spec, start, goal, goal_tolerance, time_limit), spec
+    if is_sdf_path(spec):
+        if start is None or goal is None:
+            raise InputError(f"{spec}: a Gazebo SDF world needs --start X Y YAW and --goal X Y")
+        return load_sdf_world(spec, start, goal, goal_tolerance, time_limit, skip_unsupported=skip_unsupported), spec
     if start is not None or goal is not None:
-        raise InputError("--start/--goal are for map_server maps; a world file has its own")
+        raise InputError("--start/--goal are for map_server maps and SDF worlds; a world file has its own")
     return load_world(spec), spec
 
 
@@ -217,7 +250,8 @@ def _run_one(args) -> int:
     if args.gui and sys.platform.startswith("linux") and not has_display:
         # PyBullet's GUI would print "cannot connect to X server" and end the process itself
         raise InputError("--gui needs a display (DISPLAY is not set); run headless without --gui")
-    world, source = resolve_world(args.world, args.start, args.goal, args.goal_tolerance, args.time_limit)
+    world, source = resolve_world(args.world, args.start, args.goal, args.goal_tolerance, args.time_limit,
+                                  args.skip_unsupported)
     out = output_folder(args.out, world)
     result = run_closed_loop(world, args.planner, args.models, args.vehicle, args.tracker, args.seed, args.gui,
                              _config(args), world_file=source, log_path=log_path_for(args, out))
@@ -232,14 +266,22 @@ def _run_one(args) -> int:
 
 @dataclass(frozen=True)
 class SweepTask:
-    generator: str
-    seed: int
+    """One run of a sweep: everything a worker (a process or a Ray task) needs, picklable."""
+
+    world: str  # a resolve_world spec: NAME:SEED, or a world / map / SDF file
+    seed: int  # LiDAR noise seed
     planner: str
     models: Optional[str]
     vehicle: Optional[str]
     tracker: Optional[str]
     config: ClosedLoopConfig
     out_dir: str
+    start: Optional[Tuple[float, float, float]] = None  # map and SDF worlds
+    goal: Optional[Tuple[float, float]] = None
+    goal_tolerance: float = 0.5
+    time_limit: float = 120.0
+    skip_unsupported: bool = False
+    extra: Tuple[Tuple[str, Any], ...] = ()  # added to result.json (e.g. BARN's world and optimal time)
 
 
 def _worker_init(level: int) -> None:
@@ -247,13 +289,16 @@ def _worker_init(level: int) -> None:
 
 
 def sweep_task(task: SweepTask) -> Dict[str, Any]:
-    """Run one sweep world in this process (its own physics client) and write its folder."""
-    from twin.generators import generate
-
-    world = generate(task.generator, task.seed)
+    """Run one sweep task in this process (its own physics client) and write its folder."""
+    world, source = resolve_world(task.world, task.start, task.goal, task.goal_tolerance, task.time_limit,
+                                  task.skip_unsupported)
     result = run_closed_loop(world, task.planner, task.models, task.vehicle, task.tracker, seed=task.seed,
-                             config=task.config)
-    return write_run(result, task.out_dir)
+                             config=task.config, world_file=source)
+    return write_run(result, task.out_dir, dict(task.extra))
+
+
+def _indexed_task(item: Tuple[int, SweepTask]) -> Tuple[int, Dict[str, Any]]:
+    return item[0], sweep_task(item[1])
 
 
 def _read_result(path: str) -> Optional[Dict[str, Any]]:
@@ -264,61 +309,113 @@ def _read_result(path: str) -> Optional[Dict[str, Any]]:
         return None
 
 
-def _sweep(args) -> int:
+ENGINES = ("local", "ray")
+
+
+def add_engine_arguments(p) -> None:
+    p.add_argument("--jobs", type=v.integer(1, 256), default=1,
+                   help="parallel runs: local processes, or the CPUs of a local Ray runtime (default 1)")
+    p.add_argument("--engine", choices=ENGINES, default="local",
+                   help="local: a process pool on this machine (default); ray: one Ray task per run")
+    p.add_argument("--address", metavar="ADDR",
+                   help="--engine ray: an existing Ray cluster (e.g. ray://head:10001 or auto); "
+                        "default: start a local Ray runtime")
+
+
+def run_tasks(tasks: Sequence[SweepTask], jobs: int = 1, engine: str = "local", address: Optional[str] = None,
+              desc: str = "runs") -> List[Dict[str, Any]]:
+    """Every task's result.json dict, in task order. A task whose out_dir already holds a
+    result.json is read, not run again (an interrupted sweep resumes, on either engine); the rest
+    run on `engine` with a progress bar, each writing its folder as it finishes."""
     from tqdm import tqdm
 
-    from twin.generators import GENERATORS
+    if jobs < 1:
+        raise InputError(f"--jobs must be >= 1, got {jobs}")
+    if engine not in ENGINES:
+        raise InputError("--engine: expected {}, got {!r}".format(" | ".join(ENGINES), engine))
+    if address is not None and engine != "ray":
+        raise InputError("--address is for --engine ray")
+    results: List[Optional[Dict[str, Any]]] = [_read_result(os.path.join(t.out_dir, "result.json")) for t in tasks]
+    todo = [i for i, r in enumerate(results) if r is None]
+    if len(todo) < len(tasks):
+        log.info("%s: %d of %d runs already finished, skipped", desc, len(tasks) - len(todo), len(tasks))
+    bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=desc, unit="run")
+    try:
+        if engine == "ray":
+            from twin.ray_engine import run_on_ray
 
-    if args.generator not in GENERATORS:
-        raise InputError("--generator: expected {}, got {!r}".format(" | ".join(GENERATORS), args.generator))
-    if args.seed + args.worlds - 1 > v.MAX_SEED:
-        raise InputError(f"--seed + --worlds: the last world's seed {args.seed + args.worlds - 1} is above "
-                         f"{v.MAX_SEED}")
-    planners = list(dict.fromkeys(args.planner or ["smartbsp"]))
-    cfg = _config(args)
-    models = args.models
-    if "smartbsp" in planners:  # fail now, in one line, rather than in every worker
-        from deploy.stack import load_actors_once, models_label
-        from twin.closed_loop import planner_spec
-        from twin.generators import generate
-
-        actors = load_actors_once(args.models, planner_spec(generate(args.generator, args.seed)))
-        models = args.models if args.models is not None else models_label(actors.folder)
-    check_sweep_config(args.out, sweep_config(args))  # last of the checks: it writes OUT/sweep.json
-    names = [f"{args.generator}_seed{args.seed + i}" for i in range(args.worlds)]
-    results: Dict[str, Dict[str, Dict[str, Any]]] = {}
-    t0 = time.perf_counter()
-    ctx = multiprocessing.get_context("spawn")
-    for planner in planners:
-        results[planner] = {}
-        todo = []
-        for i, name in enumerate(names):
-            out_dir = os.path.join(args.out, planner, name)
-            done = _read_result(os.path.join(out_dir, "result.json"))
-            if done is not None:
-                results[planner][name] = done
-            else:
-                todo.append(SweepTask(args.generator, args.seed + i, planner, args.models, args.vehicle,
-                                      args.tracker, cfg, out_dir))
-        if len(todo) < len(names):
-            log.info("%s: %d of %d runs already finished in %s, skipped", planner, len(names) - len(todo),
-                     len(names), args.out)
-        bar = tqdm(total=len(names), initial=len(names) - len(todo), desc=planner, unit="world")
-        if args.jobs == 1 or len(todo) <= 1:
-            for task in todo:
-                data = sweep_task(task)
-                results[planner][data["world"]] = data
+            for i, data in run_on_ray(sweep_task, [tasks[i] for i in todo], todo, jobs, address):
+                results[i] = data
+                bar.update(1)
+        elif jobs == 1 or len(todo) <= 1:
+            for i in todo:
+                results[i] = sweep_task(tasks[i])
                 bar.update(1)
         else:
-            with ctx.Pool(min(args.jobs, len(todo)), initializer=_worker_init,
-                          initargs=(logging.WARNING,)) as pool:
-                for data in pool.imap_unordered(sweep_task, todo):
-                    results[planner][data["world"]] = data
+            ctx = multiprocessing.get_context("spawn")
+            with ctx.Pool(min(jobs, len(todo)), initializer=_worker_init, initargs=(logging.WARNING,)) as pool:
+                for i, data in pool.imap_unordered(_indexed_task, [(i, tasks[i]) for i in todo]):
+                    results[i] = data
                     bar.update(1)
+    finally:
         bar.close()
+    return results  # type: ignore[return-value]
+
+
+def _check_models(models: Optional[str], planners: Sequence[str], world: World) -> Optional[str]:
+    """Load the actors once here (a bad folder fails now, in one line, not in every worker);
+    returns how the summary names the folder."""
+    if "smartbsp" not in planners:
+        return models
+    from deploy.stack import load_actors_once, models_label
+    from twin.closed_loop import planner_spec
+
+    actors = load_actors_once(models, planner_spec(world))
+    return models if models is not None else models_label(actors.folder)
+
+
+def _sweep(args) -> int:
+    from twin.generators import GENERATORS
+
+    if (args.generator is None) == (not args.world):
+        raise InputError("give either --generator NAME or --world WORLD (repeatable)")
+    if args.generator is not None and args.generator not in GENERATORS:
+        raise InputError("--generator: expected {}, got {!r}".format(" | ".join(GENERATORS), args.generator))
+    if args.worlds < 1:
+        raise InputError("--worlds must be >= 1")
+    planners = list(dict.fromkeys(args.planner or ["smartbsp"]))
+    cfg = _config(args)
+    if args.generator is not None:
+        specs = [f"{args.generator}:{args.seed + i}" for i in range(args.worlds)]
+        seeds = [args.seed + i for i in range(args.worlds)]
+        over: Dict[str, Any] = {}
+    else:
+        specs, seeds = list(args.world), [args.seed] * len(args.world)
+        over = {"start": tuple(args.start) if args.start else None, "goal": tuple(args.goal) if args.goal else None,
+                "goal_tolerance": args.goal_tolerance, "time_limit": args.time_limit,
+                "skip_unsupported": args.skip_unsupported}
+    if args.generator is not None and args.seed + args.worlds - 1 > v.MAX_SEED:
+        raise InputError(f"--seed + --worlds: the last world's seed {args.seed + args.worlds - 1} is above "
+                         f"{v.MAX_SEED}")
+    worlds = [resolve_world(spec, **over)[0] if args.world else None for spec in specs]  # bad files fail now
+    first = worlds[0] if args.world else resolve_world(specs[0])[0]
+    models = _check_models(args.models, planners, first)
+    names = [w.name for w in worlds] if args.world else [f"{args.generator}_seed{s}" for s in seeds]
+    if len(set(names)) < len(names):
+        raise InputError("--world: two worlds have the same name ({})".format(", ".join(names)))
+    check_sweep_config(args.out, sweep_config(args))  # last of the checks: it writes OUT/sweep.json
+    t0 = time.perf_counter()
+    tasks = [SweepTask(spec, seed, planner, args.models, args.vehicle, args.tracker, cfg,
+                       os.path.join(args.out, planner, name), **over)
+             for planner in planners for spec, seed, name in zip(specs, seeds, names)]
+    rows = run_tasks(tasks, args.jobs, args.engine, args.address, desc="sweep")
+    results: Dict[str, Dict[str, Dict[str, Any]]] = {p: {} for p in planners}
+    for task, data in zip(tasks, rows):
+        results[task.planner][data["world"]] = data
     summary = summarize(results, names)
-    summary.update({"generator": args.generator, "worlds": args.worlds, "seed": args.seed, "jobs": args.jobs,
-                    "models": models, "tracker": args.tracker, "vehicle": args.vehicle,
+    summary.update({"generator": args.generator, "worlds": len(names), "seed": args.seed, "jobs": args.jobs,
+                    "engine": args.engine, "models": models, "tracker": args.tracker, "vehicle": args.vehicle,
+                    "world_files": list(args.world) if args.world else None,
                     "wall_time_s": round(time.perf_counter() - t0, 1)})
     write_json_atomic(os.path.join(args.out, "summary.json"), summary)
     md = summary_markdown(summary)
@@ -330,14 +427,16 @@ def _sweep(args) -> int:
 
 # the options a sweep's runs depend on (not --worlds, --jobs or --planner: more worlds, more
 # processes or another planner's folder leave each finished run valid)
-_SWEEP_OPTIONS = {"generator": "--generator", "seed": "--seed", "models": "--models", "vehicle": "--vehicle",
-                  "tracker": "--tracker", "max_time": "--max-time", "stuck_time": "--stuck-time"}
+_SWEEP_OPTIONS = {"generator": "--generator", "world": "--world", "seed": "--seed", "models": "--models",
+                  "vehicle": "--vehicle", "tracker": "--tracker", "max_time": "--max-time",
+                  "stuck_time": "--stuck-time"}
 
 
 def sweep_config(args) -> Dict[str, Any]:
     models = None if args.models is None else os.path.abspath(args.models)
     return {"generator": args.generator, "seed": args.seed, "models": models, "vehicle": args.vehicle,
-            "tracker": args.tracker, "max_time": args.max_time, "stuck_time": args.stuck_time}
+            "tracker": args.tracker, "max_time": args.max_time, "stuck_time": args.stuck_time,
+            "world": [os.path.abspath(w) if os.path.exists(w) else w for w in args.world] if args.world else None}
 
 
 def check_sweep_config(out: str, config: Dict[str, Any]) -> None:
@@ -409,7 +508,10 @@ def summary_markdown(summary: Dict[str, Any]) -> str:
     def num(x, fmt="{:.3f}"):
         return "-" if x is None else fmt.format(x)
 
-    lines = [f"Sweep: {summary.get('generator')} x {summary.get('worlds')} worlds from seed {summary.get('seed')}",
+    head = (f"Sweep: {summary.get('generator')} x {summary.get('worlds')} worlds from seed {summary.get('seed')}"
+            if summary.get("generator") else "Sweep: {} (LiDAR seed {})".format(
+                ", ".join(summary.get("world_files") or []), summary.get("seed")))
+    lines = [head,
              "", "| | " + " | ".join(planners) + " |", "| --- |" + " --- |" * len(planners),
              row("success (reached, no collision)", lambda r: "{} / {} ({:.1%})".format(
                  r["success"], r["runs"], r["success_rate"] or 0.0)),
