@@ -1,19 +1,20 @@
-"""The five actors under onnxruntime: load a models folder, check it against the contract, run all five at once.
+"""The actors under onnxruntime: load a models folder, check it against the contract, run all at once.
 
-A models folder (docs/onnx.md, "The contract") holds `manifest.json` and one ONNX file per actor:
-input `grid` float32 [N,1,5,5], output `probs` float32 [N,5,5], dynamic batch, opset 13, IR version 7,
-no external data. `load_actors` checks all of it (manifest format, grid geometry against the
-configured sensor, the five target sectors, every file's sha256, opset, IR version, names, shapes,
-and that each column of `probs` is a softmax over the rows) and raises `ModelsError`, naming the
-file, on the first thing that is wrong.
+A models folder (docs/onnx.md) holds `manifest.json` and one ONNX file per actor (one per sector of
+its grid, S in all): input `grid` float32 [N,1,S,R], output `probs` float32 [N,S,R] ([N,1,5,5] and
+[N,5,5] on the paper's grid; the manifest's `grid` says which), dynamic batch, opset 13, IR version
+7, no external data. `load_actors` checks all of it (manifest format, grid geometry and size
+against the configured sensor's grid, one actor per target sector, every file's sha256, opset, IR
+version, names, shapes, and that each column of `probs` is a softmax over the rows) and raises
+`ModelsError`, naming the file, on the first thing that is wrong.
 
 Actors are trained for one grid geometry (the sensor's field of view and range). One models folder
 per geometry is shipped (`SHIPPED_MODELS`: the paper's 100 deg / 3 m in deploy/models, the real-car
 tests' 120 and 180 deg / 0.8 m beside it); `shipped_models_for(spec)` is the one whose manifest grid
 is the configured sensor's, what every command uses when `--models` is not given.
 
-The planner needs all five actors every cycle, so they run as one graph in one onnxruntime call:
-grid [N,1,5,5] -> probs [N, 5 actors, 5 rows, 5 columns]. `smartbsp export` ships that graph as
+The planner needs all actors every cycle, so they run as one graph in one onnxruntime call:
+grid [N,1,S,R] -> probs [N, S actors, S rows, R columns]. `smartbsp export` ships that graph as
 `merged.onnx` (an extra manifest key, `merged`); for a folder without it the five files are
 composed into one graph here, byte by byte (`deploy.onnx_wire`, no `onnx` package needed). Either
 way the merged graph is checked against the five files on fixed grids at load time.
@@ -31,7 +32,7 @@ import numpy as np
 import onnxruntime as ort
 
 from smartbsp.errors import InputError
-from smartbsp.grid import RINGS, SECTORS, GridSpec
+from smartbsp.grid import GridSpec
 from smartbsp.paths import probs_to_choices
 
 from . import onnx_wire
@@ -46,9 +47,6 @@ SHIPPED_MODELS = (
     DEFAULT_MODELS.parent / "models_fov120_r80cm",  # the paper's real-car test 1: 120 deg / 0.8 m
     DEFAULT_MODELS.parent / "models_fov180_r80cm",  # the paper's real-car test 2: 180 deg / 0.8 m
 )
-INPUT_SHAPE = (1, SECTORS, RINGS)  # after the batch dimension
-ACTOR_SHAPE = (SECTORS, RINGS)
-MERGED_SHAPE = (SECTORS, SECTORS, RINGS)  # actor, row, column
 DEFAULT_PROVIDERS = ("CPUExecutionProvider",)
 CHECK_TOL = 1e-5  # merged graph against the five files, and softmax column sums, at load time
 
@@ -59,13 +57,14 @@ class ModelsError(InputError):
     """A models folder that does not follow the contract; the message starts with the offending file."""
 
 
-def check_grids() -> np.ndarray:
-    """The fixed grids [N,5,5] checked at load: all free, all occupied, each single occupied and single
+def check_grids(spec: GridSpec = GridSpec()) -> np.ndarray:
+    """The fixed grids [N,S,R] checked at load: all free, all occupied, each single occupied and single
     free cell, and 64 seeded random grids."""
-    eye = np.eye(SECTORS * RINGS, dtype=np.float32).reshape(-1, SECTORS, RINGS)
+    shape = spec.shape
+    eye = np.eye(spec.cells, dtype=np.float32).reshape((-1,) + shape)
     rng = np.random.default_rng(20240613)
-    random = (rng.random((64, SECTORS, RINGS)) >= 0.3).astype(np.float32)
-    return np.concatenate([np.ones((1, SECTORS, RINGS), np.float32), np.zeros((1, SECTORS, RINGS), np.float32),
+    random = (rng.random((64,) + shape) >= 0.3).astype(np.float32)
+    return np.concatenate([np.ones((1,) + shape, np.float32), np.zeros((1,) + shape, np.float32),
                            1.0 - eye, eye, random])
 
 
@@ -119,12 +118,13 @@ def _check_io(path: Path, session, item_in: Sequence[int], item_out: Sequence[in
 
 
 class OnnxActors:
-    """The five actors of a models folder under onnxruntime (see `load_actors`)."""
+    """The actors of a models folder under onnxruntime (see `load_actors`); `spec` their grid."""
 
     def __init__(self, folder: Path, manifest: dict, merged, merged_source: str, files: Sequence,
                  providers: Sequence[Provider]):
         self.folder = folder
         self.manifest = manifest
+        self.spec = GridSpec.from_dict(manifest["grid"])
         self.merged_source = merged_source  # "merged.onnx" (shipped) or "composed" (built at load)
         self.providers = tuple(providers)
         self._merged = merged
@@ -132,8 +132,8 @@ class OnnxActors:
         self._out = [merged.get_outputs()[0].name]
         # one grid per planning cycle: bound buffers spare onnxruntime converting the input and
         # allocating the output on every call (about 4 us of a 28 us call, docs/benchmarks.md)
-        self._one_grid = np.empty((1,) + INPUT_SHAPE, dtype=np.float32)
-        self._one_probs = np.empty((1,) + MERGED_SHAPE, dtype=np.float32)
+        self._one_grid = np.empty((1, 1) + self.spec.shape, dtype=np.float32)
+        self._one_probs = np.empty((1, self.spec.sectors) + self.spec.shape, dtype=np.float32)
         self._binding = merged.io_binding()
         self._binding.bind_input(INPUT_NAME, "cpu", 0, np.float32, self._one_grid.shape, self._one_grid.ctypes.data)
         self._binding.bind_output(self._out[0], "cpu", 0, np.float32, self._one_probs.shape,
@@ -144,15 +144,15 @@ class OnnxActors:
         """The providers onnxruntime actually uses for the merged graph, in priority order."""
         return self._merged.get_providers()
 
-    @staticmethod
-    def _as_input(grids) -> np.ndarray:
+    def _as_input(self, grids) -> np.ndarray:
         x = np.asarray(grids, dtype=np.float32)
-        if x.ndim < 2 or x.shape[-2:] != (SECTORS, RINGS) or (x.ndim == 4 and x.shape[1] != 1) or x.ndim > 4:
-            raise ValueError(f"grids must be [N,5,5] or [N,1,5,5], got shape {x.shape}")
-        return np.ascontiguousarray(x.reshape(-1, 1, SECTORS, RINGS))
+        shape = self.spec.shape
+        if x.ndim < 2 or x.shape[-2:] != shape or (x.ndim == 4 and x.shape[1] != 1) or x.ndim > 4:
+            raise ValueError("grids must be [N,{0},{1}] or [N,1,{0},{1}], got shape {2}".format(*shape, x.shape))
+        return np.ascontiguousarray(x.reshape((-1, 1) + shape))
 
     def probs(self, grids) -> np.ndarray:
-        """probs float32 [N, 5 actors, 5 rows, 5 columns] of grids [N,5,5] or [N,1,5,5]: one onnxruntime call."""
+        """probs float32 [N, S actors, S rows, R columns] of grids [N,S,R] or [N,1,S,R]: one onnxruntime call."""
         x = self._as_input(grids)
         if len(x) != 1:
             return self._merged.run(self._out, {INPUT_NAME: x})[0]
@@ -161,7 +161,7 @@ class OnnxActors:
         return self._one_probs.copy()
 
     def probs_per_file(self, grids) -> np.ndarray:
-        """The same from the five actor files run one by one (CPU), for verification."""
+        """The same from the actor files run one by one (CPU), for verification."""
         x = self._as_input(grids)
         return np.stack([s.run([OUTPUT_NAME], {INPUT_NAME: x})[0] for s in self._files], axis=1)
 
@@ -191,16 +191,16 @@ def _read_manifest(folder: Path, spec: Optional[GridSpec]) -> dict:
         matches = (spec or GridSpec.from_dict(grid)).matches(grid)
     except (KeyError, TypeError, ValueError, AttributeError):
         raise ModelsError(f"{path}: field 'grid' must be like {json.dumps(example)}, found {grid!r}") from None
-    if not matches and spec is None:
-        raise ModelsError(f"{path}: field 'grid' must have {SECTORS} sectors and {RINGS} rings, found {grid!r}")
     if not matches:
         raise ModelsError(f"{path}: models were trained for grid {json.dumps(grid)}, but the configured sensor "
                           f"gives {json.dumps(spec.to_dict())}")
+    count = GridSpec.from_dict(grid).sectors
     actors = doc.get("actors")
     listed = actors if isinstance(actors, list) else []
     sectors = [a.get("target_sector") if isinstance(a, dict) else None for a in listed]
-    if not all(type(k) is int for k in sectors) or sorted(sectors) != list(range(SECTORS)):
-        raise ModelsError(f"{path}: field 'actors' must list target sectors 0..{SECTORS - 1} once each")
+    if not all(type(k) is int for k in sectors) or sorted(sectors) != list(range(count)):
+        raise ModelsError(f"{path}: field 'actors' must list target sectors 0..{count - 1} once each "
+                          f"(one per sector of its grid)")
     for entry in actors:
         for key in ("path", "sha256"):
             if not isinstance(entry.get(key), str):
@@ -220,7 +220,7 @@ def models_grid(models_dir) -> GridSpec:
 
 
 def _geometry_text(spec: GridSpec) -> str:
-    return f"fov {spec.fov_deg:g} deg / range {spec.range_m:g} m"
+    return f"fov {spec.fov_deg:g} deg / range {spec.range_m:g} m / {spec.sectors}x{spec.rings}"
 
 
 def shipped_models_for(spec: GridSpec, shipped: Sequence[Path] = SHIPPED_MODELS) -> Path:
@@ -239,8 +239,8 @@ def shipped_models_for(spec: GridSpec, shipped: Sequence[Path] = SHIPPED_MODELS)
     have = "; ".join(found) if found else "none (no manifest.json in " + ", ".join(str(f) for f in shipped) + ")"
     raise ModelsError(f"no shipped models for the configured sensor's grid, {_geometry_text(spec)}. Shipped: {have}. "
                       f"Train and export actors for it (smartbsp train --out DIR --fov-deg {spec.fov_deg:g} "
-                      f"--range-m {spec.range_m:g}; smartbsp export DIR --out MODELS, docs/training.md) and pass "
-                      f"--models MODELS, or use --planner exact")
+                      f"--range-m {spec.range_m:g} --sectors {spec.sectors} --rings {spec.rings}; smartbsp export DIR "
+                      f"--out MODELS, docs/training.md) and pass --models MODELS, or use --planner exact")
 
 
 def _read_onnx(folder: Path, entry: dict, what: str) -> Tuple[Path, bytes]:
@@ -291,14 +291,14 @@ def _check_softmax(path: Path, probs: np.ndarray, axis: int) -> None:
     err = float(np.max(np.abs(probs.sum(axis=axis) - 1.0)))
     if err > CHECK_TOL:
         raise ModelsError(f"{path}: columns of {OUTPUT_NAME!r} do not sum to 1 over the rows "
-                          f"(off by {err:.2e}); the contract's output is a softmax over the 5 rows")
+                          f"(off by {err:.2e}); the contract's output is a softmax over the {probs.shape[axis]} rows")
 
 
 def _check_merged(path: Path, merged: np.ndarray, files: np.ndarray) -> float:
     """The merged graph against the five files on the check grids: max abs diff and argmax (ties exempt)."""
     diff = float(np.max(np.abs(merged - files)))
     if diff > CHECK_TOL:
-        raise ModelsError(f"{path}: differs from the five actor files by {diff:.2e} (> {CHECK_TOL:g}) "
+        raise ModelsError(f"{path}: differs from the {files.shape[1]} actor files by {diff:.2e} (> {CHECK_TOL:g}) "
                           f"on the check grids")
     a_files, a_merged = probs_to_choices(files), probs_to_choices(merged)
     if np.any(a_files != a_merged):
@@ -306,7 +306,7 @@ def _check_merged(path: Path, merged: np.ndarray, files: np.ndarray) -> float:
         margin = (np.take_along_axis(p, a_files[..., None], -1) - np.take_along_axis(p, a_merged[..., None], -1))
         worst = float(margin.max())
         if worst > CHECK_TOL:
-            raise ModelsError(f"{path}: picks other rows than the five actor files on the check grids "
+            raise ModelsError(f"{path}: picks other rows than the {files.shape[1]} actor files on the check grids "
                               f"(probability margin up to {worst:.2e})")
     return diff
 
@@ -316,21 +316,25 @@ def load_actors(models_dir=DEFAULT_MODELS, spec: GridSpec = GridSpec(), provider
     """Load and check a models folder; the merged graph runs on `providers` (default CPU) with `threads`.
 
     Raises ModelsError (an InputError: exit status 2 on the command line) naming the file at fault.
-    The five per-actor files always run on the CPU provider, for the checks and `probs_per_file`.
+    The per-actor files always run on the CPU provider, for the checks and `probs_per_file`. `spec`
+    None accepts a folder of any grid (what `smartbsp verify` and `bench --models` check).
     """
     folder = Path(models_dir)
     providers = check_providers(DEFAULT_PROVIDERS if providers is None else providers)
     if threads < 1:
         raise InputError(f"threads must be >= 1, got {threads}")
     manifest = _read_manifest(folder, spec)
+    grid = GridSpec.from_dict(manifest["grid"])
+    input_shape, actor_shape = (1,) + grid.shape, grid.shape
+    merged_shape = (grid.sectors,) + grid.shape  # actor, row, column
     cpu_opts = _session_options(threads)
-    grids = check_grids()
-    x = grids.reshape(-1, *INPUT_SHAPE)
+    grids = check_grids(grid)
+    x = grids.reshape((-1,) + input_shape)
     files, file_bytes, file_probs = [], [], []
     for entry in sorted(manifest["actors"], key=lambda a: a["target_sector"]):
         path, data = _read_onnx(folder, entry, f"actor {entry['target_sector']}")
         session = _session(path, data, cpu_opts, DEFAULT_PROVIDERS)
-        _check_io(path, session, INPUT_SHAPE, ACTOR_SHAPE)
+        _check_io(path, session, input_shape, actor_shape)
         probs = session.run([OUTPUT_NAME], {INPUT_NAME: x})[0]
         _check_softmax(path, probs, axis=1)
         files.append(session)
@@ -341,15 +345,15 @@ def load_actors(models_dir=DEFAULT_MODELS, spec: GridSpec = GridSpec(), provider
         path, data = _read_onnx(folder, manifest["merged"], "merged graph")
         source = manifest["merged"]["path"]
     else:
-        path = folder / "(five actor files, composed at load)"
+        path = folder / "(actor files, composed at load)"
         try:
-            data = onnx_wire.compose(file_bytes, INPUT_NAME, INPUT_SHAPE, OUTPUT_NAME, ACTOR_SHAPE)
+            data = onnx_wire.compose(file_bytes, INPUT_NAME, input_shape, OUTPUT_NAME, actor_shape)
         except onnx_wire.WireError as exc:
-            raise ModelsError(f"{folder}: the five actor files cannot be composed into one graph ({exc})") from None
+            raise ModelsError(f"{folder}: the actor files cannot be composed into one graph ({exc})") from None
         source = "composed"
     merged = _session(path, data, opts, providers)
-    _check_io(path, merged, INPUT_SHAPE, MERGED_SHAPE)
+    _check_io(path, merged, input_shape, merged_shape)
     diff = _check_merged(path, merged.run([OUTPUT_NAME], {INPUT_NAME: x})[0], np.stack(file_probs, axis=1))
-    log.debug("%s: merged graph (%s) equals the five files to %.1e on %d check grids; providers %s",
+    log.debug("%s: merged graph (%s) equals the actor files to %.1e on %d check grids; providers %s",
               folder, source, diff, len(grids), merged.get_providers())
     return OnnxActors(folder, manifest, merged, source, files, providers)

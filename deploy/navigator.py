@@ -24,7 +24,6 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 
 from smartbsp.frames import compose, to_child, to_parent
-from smartbsp.grid import SECTORS
 from smartbsp.vehicle import JETRACER
 
 from .planner import Plan, Planner
@@ -182,7 +181,8 @@ class Navigator:
             side = math.copysign(1.0, bearing)
         else:  # goal straight ahead: turn toward the side of the grid with more free cells
             free = self.plan.grid.sum(axis=1)
-            side = 1.0 if free[: SECTORS // 2].sum() >= free[SECTORS // 2 + 1:].sum() else -1.0
+            half = len(free) // 2  # the centre row of an odd grid counts for neither side
+            side = 1.0 if free[:half].sum() >= free[len(free) - half:].sum() else -1.0
         # reversing, a left steering angle turns the nose right: steer against the wanted side
         self._recovery_turn = -side * r.turn if self.config.steering == "ackermann" else side * r.turn
         self._recovery_left = r.distance_m

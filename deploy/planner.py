@@ -11,9 +11,12 @@ False: the car stops). Also beyond the paper, the near-field check: points ahead
 inner radius plus the car's half width are too near for the grid's cells, so a path that passes
 within that clearance of one collides too.
 
-All five actors run in one onnxruntime call per cycle. Without actors the planner is the exact
-planner alone (`--planner exact`). Points inside the stop zone (the inner radius, over the
-vehicle's width plus a margin, ahead of the car) raise `safety_stop`: the caller stops the car.
+All actors (one per sector: five on the paper's grid) run in one onnxruntime call per cycle.
+Without actors the planner is the exact planner alone (`--planner exact`). Any grid size works: the
+paths of a grid are a PathSet where they can be enumerated (5 x 5: 625), else a SpanPaths whose
+exact planner is a dynamic programme (smartbsp.spans); paths are named by their rows either way.
+Points inside the stop zone (the inner radius, over the vehicle's width plus a margin, ahead of the
+car) raise `safety_stop`: the caller stops the car.
 """
 import math
 from dataclasses import dataclass, field
@@ -23,8 +26,9 @@ import numpy as np
 
 from smartbsp import bspline
 from smartbsp.cost import CostWeights
-from smartbsp.grid import INNER, OUTSIDE, RINGS, SECTORS, GridSpec, cell_codes, grid_of_counts
-from smartbsp.paths import PathSet, choice_index, probs_to_choices
+from smartbsp.grid import GridSpec, cell_codes, grid_of_counts
+from smartbsp.paths import default_samples, probs_to_choices
+from smartbsp.spans import paths_for
 from smartbsp.vehicle import JETRACER
 
 # direct: nothing observed; actor: the nearest actor's path; fallback_target: another actor's path;
@@ -37,7 +41,7 @@ SOURCES = ("direct", "actor", "fallback_target", "exact_fallback", "exact", "blo
 class PlannerConfig:
     spec: GridSpec = GridSpec()
     weights: CostWeights = CostWeights()
-    samples: int = 101
+    samples: Optional[int] = None  # samples per path; None: smartbsp.paths.default_samples (101 on 5 rings)
     # A path collides when a sample lies within this many metres of an occupied cell: a car's width
     # of margin the cells alone do not give (docs/twin.md: 0 collisions in 500 twin runs, against 1)
     inflation: float = 0.05
@@ -47,6 +51,10 @@ class PlannerConfig:
     # Points ahead of the LiDAR closer than the inner radius plus this are too near for the grid's
     # cells to judge: a path that passes within this distance of one collides (<= 0: off).
     near_clearance_m: float = JETRACER.width_m / 2.0 + 0.03
+
+    @property
+    def path_samples(self) -> int:
+        return default_samples(self.spec) if self.samples is None else self.samples
 
     @property
     def stop_length(self) -> float:
@@ -61,10 +69,10 @@ class Plan:
     source: str  # one of SOURCES
     actor: int  # the actor nearest the goal (-1 for a direct path)
     target_sector: int  # the actor whose path was taken (-1 for a direct path)
-    control_points: np.ndarray  # [6, 2]
-    path: np.ndarray  # [S, 2] planning frame
+    control_points: np.ndarray  # [R+1, 2] (6 on the paper's grid)
+    path: np.ndarray  # [samples, 2] planning frame
     cost: dict  # dist, curv, obs, total
-    grid: np.ndarray  # [5, 5] float32
+    grid: np.ndarray  # [S, R] float32
     safety_stop: bool = False
     # [S, samples, 2] planning frame: the path each actor chose this cycle (for RViz and logs); None
     # when no actor ran (exact planner, direct path, or no path could be free)
@@ -104,8 +112,9 @@ def _raster_index(points: np.ndarray, radius: float) -> np.ndarray:
 
 
 def _near_table(paths: np.ndarray, radius: float, clearance: float) -> np.ndarray:
-    """[cells, 625] whether a point anywhere in a raster cell could lie within `clearance` of a
-    sample of each path [625, S, 2]: the cell centre within clearance plus its half-diagonal.
+    """[cells, P] whether a point anywhere in a raster cell could lie within `clearance` of a
+    sample of each path [P, S, 2] (or each unit of a SpanPaths: `unit_points`): the cell centre
+    within clearance plus its half-diagonal.
     Cells are rows, so a cycle's lookup gathers a few contiguous rows."""
     nx, ny = _raster_shape(radius)
     if clearance <= 0.0:
@@ -114,7 +123,7 @@ def _near_table(paths: np.ndarray, radius: float, clearance: float) -> np.ndarra
     cy = (np.arange(ny) + 0.5) * NEAR_RASTER_M - radius
     centres = np.stack(np.meshgrid(cx, cy, indexing="ij"), axis=-1).reshape(-1, 2)
     reach = clearance + NEAR_RASTER_M * math.sqrt(0.5)
-    close = np.hypot(paths[..., 0], paths[..., 1]) <= radius + reach  # [625, S]
+    close = np.hypot(paths[..., 0], paths[..., 1]) <= radius + reach  # [P, S]
     owner, which = np.nonzero(close)
     # the B-spline's local support makes many paths share their first samples: score each once
     unique, inverse = np.unique(np.round(paths[owner, which], 12), axis=0, return_inverse=True)
@@ -131,35 +140,32 @@ _NEAR_TABLES = {}
 
 
 def near_table_for(paths, radius: float, clearance: float) -> np.ndarray:
-    """`_near_table` of a PathSet's paths, computed once per geometry in a process."""
-    key = (paths.spec, paths.samples, radius, clearance)
+    """`_near_table` of a PathSet's paths (a SpanPaths' units), computed once per geometry in a process."""
+    key = (type(paths).__name__, paths.spec, paths.samples, radius, clearance)
     if key not in _NEAR_TABLES:
-        _NEAR_TABLES[key] = _near_table(paths.points, radius, clearance)
+        _NEAR_TABLES[key] = _near_table(paths.unit_points(), radius, clearance)
     return _NEAR_TABLES[key]
 
 
-_PATH_SETS = {}
-
-
-def path_set_for(spec, weights, samples: int, inflation: float) -> PathSet:
-    """The PathSet of a geometry, built once in a process (2 s: every planner of the same car shares it)."""
-    key = (spec, weights, samples, inflation)
-    if key not in _PATH_SETS:
-        _PATH_SETS[key] = PathSet(spec, weights, samples, inflation)
-    return _PATH_SETS[key]
 
 
 class Planner:
-    """Algorithm 1. `actors` has `probs(grids [N,5,5]) -> [N, 5 actors, 5, 5]`; None: exact planner only."""
+    """Algorithm 1. `actors` has `probs(grids [N,S,R]) -> [N, S actors, S, R]`; None: exact planner only."""
 
     def __init__(self, actors=None, config: PlannerConfig = PlannerConfig()):
         self.actors = actors
         self.config = config
-        self.paths = path_set_for(config.spec, config.weights, config.samples, config.inflation)
+        spec = config.spec
+        actors_spec = getattr(actors, "spec", spec)
+        if actors_spec.shape != spec.shape:
+            raise ValueError(f"actors for a {actors_spec.sectors}x{actors_spec.rings} grid cannot plan on the "
+                             f"configured {spec.sectors}x{spec.rings} grid")
+        self.paths = paths_for(spec, config.weights, config.path_samples, config.inflation)
         self.stats = PlannerStats()
-        # the direct path: six evenly spaced control points on the segment to the goal
-        self._line_ctrl = np.linspace(0.0, 1.0, 6)
-        self._line_path = bspline.sampling_matrices(config.samples)[1] @ self._line_ctrl
+        # the direct path: evenly spaced control points on the segment to the goal
+        n_control = spec.rings + 1
+        self._line_ctrl = np.linspace(0.0, 1.0, n_control)
+        self._line_path = bspline.sampling_matrices(config.path_samples, n_control)[1] @ self._line_ctrl
         self._max_reach = float(config.spec.ring_centers[-1])
         # points ahead closer than this are "near": checked against the paths themselves
         self._near_radius = config.spec.inner_radius + config.near_clearance_m
@@ -168,8 +174,9 @@ class Planner:
         self._close_radius = max(self._near_radius, math.hypot(config.stop_length, config.stop_zone_half_width_m))
         # no path is free when a cell that every path crosses (ring 0 straight ahead) is occupied;
         # the exact planner would then return each target's least-cost colliding path
-        self._on_every_path = self.paths.footprint.all(axis=0)
-        self._blocked_path = (self.paths.free_cost + config.weights.obs).argmin(axis=1)
+        self._on_every_path = self.paths.on_every_path()
+        free = np.ones((1,) + spec.shape, dtype=np.float32)
+        self._blocked_path = [best.choices[0] for best in self.paths.optimal_all(free, range(spec.sectors))]
         # every point the cycle looks at lies within this (squared, with room for rounding)
         self._reach2 = (max(config.spec.range_m, self._close_radius) * (1.0 + 1e-6)) ** 2
 
@@ -180,7 +187,7 @@ class Planner:
         bearing = min(max(math.atan2(goal_body[1], goal_body[0]), -half), half)
         # sector k's centre is at half - (k + 0.5) * width: round to the nearest, the lower k on a tie
         k = math.ceil((half - bearing) / spec.sector_width_rad - 1.0)
-        return min(max(k, 0), SECTORS - 1)
+        return min(max(k, 0), spec.sectors - 1)
 
     def _direct(self, goal_body, grid, safety_stop) -> Plan:
         gx, gy = float(goal_body[0]), float(goal_body[1])
@@ -193,14 +200,14 @@ class Planner:
         cost["total"] = self.config.weights.dist * cost["dist"]
         return Plan(True, "direct", -1, -1, ctrl, path, cost, grid, safety_stop)
 
-    def _plan_from(self, source, nearest, target, index, collides, grid, safety_stop, candidates=None) -> Plan:
+    def _plan_from(self, source, nearest, target, choices, collides, grid, safety_stop, candidates=None) -> Plan:
         w = self.config.weights
-        dist = float(self.paths.dist_cost[target, index])
-        curv = float(self.paths.curv_cost[index])
+        dist = float(self.paths.dist_cost_of(choices, target))
+        curv = float(self.paths.curv_cost_of(choices))
         obs = float(collides)
         cost = {"dist": dist, "curv": curv, "obs": obs, "total": w.dist * dist + w.curv * curv + w.obs * obs}
-        return Plan(source != "blocked", source, nearest, target, self.paths.control_points[index],
-                    self.paths.points[index], cost, grid, safety_stop, candidates)
+        ctrl, path = self.paths.path(choices)
+        return Plan(source != "blocked", source, nearest, target, ctrl, path, cost, grid, safety_stop, candidates)
 
     def plan(self, points_body, goal_body) -> Plan:
         """Plan one cycle from scan points [N, 2] and the goal (x, y), both in the planning frame."""
@@ -211,10 +218,11 @@ class Planner:
         r2 = (points * points) @ _ONES2
         within = np.nonzero(r2 <= self._reach2)[0]
         points, r = points[within], np.sqrt(r2[within])
-        counts = np.bincount(cell_codes(r, np.arctan2(points[:, 1], points[:, 0]), cfg.spec), minlength=OUTSIDE + 1)
-        grid = grid_of_counts(counts[:INNER], cfg.spec)
+        outside = cfg.spec.outside_code
+        counts = np.bincount(cell_codes(r, np.arctan2(points[:, 1], points[:, 0]), cfg.spec), minlength=outside + 1)
+        grid = grid_of_counts(counts[:cfg.spec.inner_code], cfg.spec)
         # any point in the field of view within range, the inner radius included, is observed
-        observed = bool(counts[:OUTSIDE].any())
+        observed = bool(counts[:outside].any())
         close = points[r <= self._close_radius]  # few points, usually none
         safety_stop, near = False, close
         if len(close):
@@ -233,7 +241,7 @@ class Planner:
         return plan
 
     def near_collisions(self, near: np.ndarray) -> np.ndarray:
-        """[625] whether each path passes within the clearance of a near point [K, 2].
+        """[P] whether each path (each unit of a SpanPaths) passes within the clearance of a near point [K, 2].
 
         Conservative by at most two raster half-diagonals (2.8 cm): near points are looked up in a
         2 cm raster whose cells each path's table marks when any point of the cell could be within
@@ -253,31 +261,33 @@ class Planner:
 
     def _plan_grid(self, grid, goal_body, safety_stop, near) -> Plan:
         nearest = self.nearest_actor(goal_body)
-        occupied = grid.reshape(SECTORS * RINGS) < 0.5
-        near_hits = self.near_collisions(near) if len(near) else None  # [625], once per cycle
+        occupied = grid.reshape(-1) < 0.5
+        near_hits = self.near_collisions(near) if len(near) else None  # [P], once per cycle
         if ((occupied & self._on_every_path).any() or (near_hits is not None and near_hits.all())) and (
                 self.actors is None or self.config.exact_fallback):
             # no path can be free: what the exact planner would find, without running it or the actors
-            blocked = int(self._blocked_path[nearest])
+            blocked = self._blocked_path[nearest]
             return self._plan_from("blocked", nearest, nearest, blocked, True, grid, safety_stop)
         if self.actors is not None:
-            probs = self.actors.probs(grid[None])[0]  # [5 actors, 5, 5]
-            index = choice_index(probs_to_choices(probs))  # [5]
-            collides = (self.paths.footprint[index] & occupied).any(axis=1)
+            probs = self.actors.probs(grid[None])[0]  # [S actors, S, R]
+            choices = probs_to_choices(probs)  # [S actors, R-1]
+            collides = (self.paths.footprint_of(choices) & occupied).any(axis=1)
             if near_hits is not None:
-                collides |= near_hits[index]
-            candidates = self.paths.points[index]
+                collides |= self.paths.unit_hits_of(near_hits, choices)
+            candidates = self.paths.points_of(choices)
             if not collides[nearest]:
-                return self._plan_from("actor", nearest, nearest, index[nearest], False, grid, safety_stop, candidates)
+                return self._plan_from("actor", nearest, nearest, choices[nearest], False, grid, safety_stop,
+                                       candidates)
             if not collides.all():
                 w = self.config.weights
-                score = w.curv * self.paths.curv_cost[index] + w.obs * collides
+                score = w.curv * self.paths.curv_cost_of(choices) + w.obs * collides
                 k = int(np.argmin(score))
-                return self._plan_from("fallback_target", nearest, k, index[k], False, grid, safety_stop, candidates)
+                return self._plan_from("fallback_target", nearest, k, choices[k], False, grid, safety_stop, candidates)
             if not self.config.exact_fallback:
-                return self._plan_from("blocked", nearest, nearest, index[nearest], True, grid, safety_stop,
+                return self._plan_from("blocked", nearest, nearest, choices[nearest], True, grid, safety_stop,
                                        candidates)
-        best = self.paths.optimal(grid[None], nearest, None if near_hits is None else near_hits[None])
+        extra = None if near_hits is None else self.paths.extra_from_hits(near_hits)
+        best = self.paths.optimal(grid[None], nearest, extra)
         source = "blocked" if best.collides[0] else "exact" if self.actors is None else "exact_fallback"
-        return self._plan_from(source, nearest, nearest, int(best.index[0]), bool(best.collides[0]), grid, safety_stop,
+        return self._plan_from(source, nearest, nearest, best.choices[0], bool(best.collides[0]), grid, safety_stop,
                                None if self.actors is None else candidates)

@@ -1,16 +1,30 @@
 """Cubic B-spline paths over control points, evaluated with precomputed basis matrices.
 
-The planner's path is the clamped cubic B-spline with uniform knots [0,0,0,0,1,2,3,3,3,3] over six
-control points A1..A6 (docs/planner.md), so it starts at A1, ends at A6, and the basis matrices depend
-only on the sample parameters: computed once, every path is one matrix product.
+The planner's path is the clamped cubic B-spline with uniform knots over its control points
+(docs/planner.md): six for the paper's 5 rings, [0,0,0,0,1,2,3,3,3,3]; n in general, knots
+0 (x4), 1, ..., n-4, n-3 (x4), so n - 3 spans. It starts at A1, ends at A_n, and the basis matrices
+depend only on the sample parameters: computed once, every path is one matrix product. On span j
+(u in [j, j+1]) only control points j..j+3 have non-zero basis functions: the local support the
+exact planner's dynamic programme uses (smartbsp.spans).
 """
 from functools import lru_cache
 
 import numpy as np
 
 DEGREE = 3
-KNOTS = np.array([0, 0, 0, 0, 1, 2, 3, 3, 3, 3], dtype=np.float64)
+KNOTS = np.array([0, 0, 0, 0, 1, 2, 3, 3, 3, 3], dtype=np.float64)  # the paper's 6 control points
 N_CONTROL = len(KNOTS) - DEGREE - 1  # 6
+
+
+@lru_cache(maxsize=16)
+def clamped_knots(n_control: int) -> np.ndarray:
+    """The clamped uniform cubic knot vector over `n_control` >= 4 control points (KNOTS for 6)."""
+    if n_control < DEGREE + 1:
+        raise ValueError(f"a cubic B-spline needs at least {DEGREE + 1} control points, got {n_control}")
+    spans = n_control - DEGREE
+    knots = np.concatenate([np.zeros(DEGREE), np.arange(spans + 1, dtype=np.float64), np.full(DEGREE, spans)])
+    knots.setflags(write=False)
+    return knots
 
 
 def basis_matrix(u, knots=KNOTS, degree: int = DEGREE, derivative: int = 0) -> np.ndarray:
@@ -53,19 +67,20 @@ def basis_matrix(u, knots=KNOTS, degree: int = DEGREE, derivative: int = 0) -> n
 
 
 @lru_cache(maxsize=16)
-def sampling_matrices(samples: int):
-    """(u, B, dB, ddB) for `samples` parameters evenly spaced over the knot span [0, 3]."""
+def sampling_matrices(samples: int, n_control: int = N_CONTROL):
+    """(u, B, dB, ddB) for `samples` parameters evenly spaced over the knots' range [0, n_control - 3]."""
     if samples < 3:
         raise ValueError(f"a path needs at least 3 samples, got {samples}")
-    u = np.linspace(KNOTS[0], KNOTS[-1], samples)
-    mats = tuple(basis_matrix(u, derivative=d) for d in range(3))
+    knots = clamped_knots(n_control)
+    u = np.linspace(knots[0], knots[-1], samples)
+    mats = tuple(basis_matrix(u, knots, derivative=d) for d in range(3))
     for m in (u,) + mats:
         m.setflags(write=False)
     return (u,) + mats
 
 
 def evaluate(control_points: np.ndarray, basis: np.ndarray) -> np.ndarray:
-    """[..., S, 2] points for control points [..., 6, 2] and a basis matrix [S, 6]."""
+    """[..., S, 2] points for control points [..., n, 2] and a basis matrix [S, n]."""
     return np.einsum("sj,...jd->...sd", basis, control_points)
 
 
@@ -78,7 +93,7 @@ def curvature_from_derivatives(d1: np.ndarray, d2: np.ndarray) -> np.ndarray:
 
 def sample(control_points: np.ndarray, samples: int = 101):
     """Points [..., S, 2], signed curvature [..., S] and speed |dp/du| [..., S] of the paths."""
-    _, b0, b1, b2 = sampling_matrices(samples)
+    _, b0, b1, b2 = sampling_matrices(samples, np.shape(control_points)[-2])
     d1 = evaluate(control_points, b1)
     d2 = evaluate(control_points, b2)
     return evaluate(control_points, b0), curvature_from_derivatives(d1, d2), np.hypot(d1[..., 0], d1[..., 1])

@@ -17,6 +17,7 @@ layers as batched matrix products over stacked [K, in, out] weights.
 Initial weights follow PyTorch's default for Conv2d/Linear, U(-1/sqrt(fan_in), 1/sqrt(fan_in)) for
 weights and biases, drawn from an explicit torch.Generator.
 """
+import functools
 import math
 
 import torch
@@ -27,67 +28,71 @@ from smartbsp.grid import SECTORS
 
 from .networks import ACTOR_VARIANTS, Actor
 
-GRID = 5
-
 
 def _uniform(shape, fan_in: int, generator: torch.Generator) -> nn.Parameter:
     bound = 1.0 / math.sqrt(fan_in)
     return nn.Parameter((torch.rand(shape, generator=generator, dtype=torch.float32) * 2.0 - 1.0) * bound)
 
 
-def _tap_tables():
-    """(S [9, 25*25], P [9, 25]): tap t of output cell p reads interior cell q (S[t, q*25+p] = 1)
-    or the padding (P[t, p] = 1), for a 3x3 kernel over a 5x5 grid padded by one cell."""
-    s = torch.zeros(9, GRID * GRID, GRID * GRID)
-    pad = torch.zeros(9, GRID * GRID)
-    for p in range(GRID * GRID):
-        r, c = divmod(p, GRID)
+@functools.lru_cache(maxsize=8)
+def _tap_tables(rows: int = 5, cols: int = 5):
+    """(S [9, M*M], P [9, M]) with M = rows * cols cells: tap t of output cell p reads interior cell q
+    (S[t, q*M+p] = 1) or the padding (P[t, p] = 1), for a 3x3 kernel over the grid padded by one cell."""
+    m = rows * cols
+    s = torch.zeros(9, m, m)
+    pad = torch.zeros(9, m)
+    for p in range(m):
+        r, c = divmod(p, cols)
         for t in range(9):
             rr, cc = r + t // 3 - 1, c + t % 3 - 1
-            if 0 <= rr < GRID and 0 <= cc < GRID:
-                s[t, rr * GRID + cc, p] = 1.0
+            if 0 <= rr < rows and 0 <= cc < cols:
+                s[t, rr * cols + cc, p] = 1.0
             else:
                 pad[t, p] = 1.0
     return s.reshape(9, -1), pad
 
 
-_TAPS, _PAD_TAPS = _tap_tables()
-
-
-def _conv_first(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Grouped 3x3 conv of grid x [N, 25] (one input channel shared by all groups), padded with 1:
-    w [J, 1, 3, 3], b [J] -> [N, J, 25]."""
+def _conv_first(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, shape) -> torch.Tensor:
+    """Grouped 3x3 conv of grid x [N, M] (M cells of a grid of `shape`, one input channel shared by
+    all groups), padded with 1: w [J, 1, 3, 3], b [J] -> [N, J, M]."""
+    taps, pad_taps = _tap_tables(*shape)
+    m = x.shape[1]
     w9 = w.reshape(w.shape[0], 9)
-    dense = (w9 @ _TAPS).view(-1, GRID * GRID, GRID * GRID).transpose(0, 1).reshape(GRID * GRID, -1)
-    bias = (w9 @ _PAD_TAPS + b.view(-1, 1)).reshape(1, -1)
-    return torch.addmm(bias, x, dense).view(x.shape[0], w.shape[0], GRID * GRID)
+    dense = (w9 @ taps).view(-1, m, m).transpose(0, 1).reshape(m, -1)
+    bias = (w9 @ pad_taps + b.view(-1, 1)).reshape(1, -1)
+    return torch.addmm(bias, x, dense).view(x.shape[0], w.shape[0], m)
 
 
-def _conv_grouped(h: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+def _conv_grouped(h: torch.Tensor, w: torch.Tensor, b: torch.Tensor, shape) -> torch.Tensor:
     """Grouped 3x3 conv, one output channel per group, input padded with 1:
-    h [K, N, C*25] (group k's C channels), w [K, C, 3, 3], b [K] -> [K, N, 25]."""
+    h [K, N, C*M] (group k's C channels), w [K, C, 3, 3], b [K] -> [K, N, M]."""
+    taps, pad_taps = _tap_tables(*shape)
     k, c = w.shape[0], w.shape[1]
+    m = shape[0] * shape[1]
     w9 = w.reshape(k * c, 9)
-    dense = (w9 @ _TAPS).view(k, c * GRID * GRID, GRID * GRID)
-    bias = (w9 @ _PAD_TAPS).view(k, c, GRID * GRID).sum(dim=1) + b.view(k, 1)
+    dense = (w9 @ taps).view(k, c * m, m)
+    bias = (w9 @ pad_taps).view(k, c, m).sum(dim=1) + b.view(k, 1)
     return torch.baddbmm(bias.unsqueeze(1), h, dense)
 
 
 def _conv_body(grid: torch.Tensor, w1, b1, w2, b2, groups: int, hidden=()) -> torch.Tensor:
     """conv1 (1 -> C per group), ReLU, [hidden C -> C convs, ReLU,] last conv (C -> 1 per group):
-    grid [N,1,5,5] -> [K, N, 25]. `hidden` holds (weight [K*C, C, 3, 3], bias [K*C]) pairs."""
+    grid [N,1,S,R] -> [K, N, S*R]. `hidden` holds (weight [K*C, C, 3, 3], bias [K*C]) pairs."""
     n = grid.shape[0]
-    h = F.relu(_conv_first(grid.reshape(n, GRID * GRID), w1, b1))  # [N, K*C, 25]
+    shape = tuple(grid.shape[-2:])
+    m = shape[0] * shape[1]
+    h = F.relu(_conv_first(grid.reshape(n, m), w1, b1, shape))  # [N, K*C, M]
     for w, b in hidden:
         # a C -> C layer is 800x800 per actor as a dense matrix: grouped conv is 3x faster here
-        x = F.pad(h.view(n, -1, GRID, GRID), (1, 1, 1, 1), value=1.0)
-        h = F.relu(F.conv2d(x, w, b, groups=groups)).view(n, -1, GRID * GRID)
-    h = h.view(n, groups, -1).transpose(0, 1)  # [K, N, C*25]
-    return _conv_grouped(h, w2, b2)
+        x = F.pad(h.view(n, -1, *shape), (1, 1, 1, 1), value=1.0)
+        h = F.relu(F.conv2d(x, w, b, groups=groups)).view(n, -1, m)
+    h = h.view(n, groups, -1).transpose(0, 1)  # [K, N, C*M]
+    return _conv_grouped(h, w2, b2, shape)
 
 
 class ActorBank(nn.Module):
-    """K actors: grid [N,1,5,5] -> logits [N, K, 5 rows, 5 columns] (all actors see the same grids).
+    """K actors: grid [N,1,S,R] -> logits [N, K, S rows, R columns] (all actors see the same grids;
+    any grid shape, 5 x 5 for the paper).
 
     Weights: w1/b1 the first layer, hidden_w/hidden_b the C -> C layers (none for two layers),
     w2/b2 the last layer (the names of the published two-layer bank)."""
@@ -119,12 +124,12 @@ class ActorBank(nn.Module):
 
     def logits(self, grid: torch.Tensor) -> torch.Tensor:
         z = _conv_body(grid, self.w1, self.b1, self.w2, self.b2, self.actors,
-                       zip(self.hidden_w, self.hidden_b))  # [K, N, 25]
-        z = z.transpose(0, 1).reshape(grid.shape[0], self.actors, GRID, GRID)
+                       zip(self.hidden_w, self.hidden_b))  # [K, N, S*R]
+        z = z.transpose(0, 1).reshape((grid.shape[0], self.actors) + tuple(grid.shape[-2:]))
         return F.relu(z) if self.variant == "paper" else z
 
     def forward(self, grid: torch.Tensor) -> torch.Tensor:
-        """probs [N, K, 5, 5], each column a softmax over the 5 rows."""
+        """probs [N, K, S, R], each column a softmax over the S rows."""
         return torch.softmax(self.logits(grid), dim=2)
 
     def _layer_weights(self):
@@ -159,10 +164,11 @@ class ActorBank(nn.Module):
 
 
 class CriticBank(nn.Module):
-    """K critics: grid [N,1,5,5] -> estimated cost [N, K] (the `Critic` architecture, stacked)."""
+    """K critics: grid [N,1,S,R] -> estimated cost [N, K] (the `Critic` architecture, stacked; `cells`
+    = S * R, the width of its first linear layer)."""
 
     def __init__(self, channels: int = 10, hidden: int = 128, actors: int = SECTORS,
-                 generator: torch.Generator = None):
+                 generator: torch.Generator = None, cells: int = 25):
         super().__init__()
         if generator is None:
             generator = torch.Generator().manual_seed(0)
@@ -172,14 +178,14 @@ class CriticBank(nn.Module):
         self.b1 = _uniform((k * c,), 9, generator)
         self.w2 = _uniform((k, c, 3, 3), 9 * c, generator)
         self.b2 = _uniform((k,), 9 * c, generator)
-        sizes = [GRID * GRID, h, h, h, 1]
+        sizes = [cells, h, h, h, 1]
         self.weights = nn.ParameterList(
             [_uniform((k, n_in, n_out), n_in, generator) for n_in, n_out in zip(sizes[:-1], sizes[1:])])
         self.biases = nn.ParameterList(
             [_uniform((k, 1, n_out), n_in, generator) for n_in, n_out in zip(sizes[:-1], sizes[1:])])
 
     def forward(self, grid: torch.Tensor) -> torch.Tensor:
-        h = F.relu(_conv_body(grid, self.w1, self.b1, self.w2, self.b2, self.actors))  # [K, N, 25]
+        h = F.relu(_conv_body(grid, self.w1, self.b1, self.w2, self.b2, self.actors))  # [K, N, S*R]
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):
             h = torch.baddbmm(b, h, w)

@@ -14,7 +14,7 @@ import torch
 
 from smartbsp.errors import InputError
 from smartbsp.files import write_bytes_atomic
-from smartbsp.grid import RINGS, SECTORS, GridSpec
+from smartbsp.grid import GridSpec
 
 from .networks import ACTOR_VARIANTS, Actor
 
@@ -37,7 +37,7 @@ def atomic_torch_save(obj, path) -> None:
 
 
 def save_actors(folder, actors, meta: dict) -> Path:
-    """Write the five actors and checkpoint.json (with `meta` merged in) to `folder`."""
+    """Write the actors and checkpoint.json (with `meta` merged in) to `folder`."""
     folder = Path(folder)
     entries = []
     for k, actor in enumerate(actors):
@@ -68,11 +68,13 @@ def read_meta(folder) -> dict:
         raise InputError(f"{path}: must hold a JSON object, found {type(doc).__name__}")
     if doc.get("format") != FORMAT:
         raise InputError(f"{path}: field 'format' is {doc.get('format')!r}, expected {FORMAT!r}")
+    sectors = grid_spec(doc, path).sectors
     actors = doc.get("actors")
-    sectors = [a.get("target_sector") if isinstance(a, dict) else None for a in actors] \
+    listed = [a.get("target_sector") if isinstance(a, dict) else None for a in actors] \
         if isinstance(actors, list) else None
-    if sectors is None or not all(type(k) is int for k in sectors) or sorted(sectors) != list(range(SECTORS)):
-        raise InputError(f"{path}: field 'actors' must list target sectors 0..{SECTORS - 1} once each")
+    if listed is None or not all(type(k) is int for k in listed) or sorted(listed) != list(range(sectors)):
+        raise InputError(f"{path}: field 'actors' must list target sectors 0..{sectors - 1} once each "
+                         f"(one per sector of its {sectors}-sector grid)")
     for entry in actors:
         rel = entry.get("path")
         where = f"{path}: actors[target_sector {entry['target_sector']}]"
@@ -92,15 +94,12 @@ def read_meta(folder) -> dict:
 
 def grid_spec(meta: dict, where="checkpoint.json") -> GridSpec:
     """The grid geometry the actors of `meta` were trained for (a file written before the field
-    existed: the paper's 100 deg / 3 m, the only geometry training had then)."""
+    existed: the paper's 100 deg / 3 m, 5 x 5, the only geometry training had then)."""
     grid = meta.get("grid") or GridSpec().to_dict()
     try:
-        spec = GridSpec.from_dict(grid)
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        return GridSpec.from_dict(grid)
+    except (AttributeError, KeyError, TypeError, ValueError) as exc:
         raise InputError(f"{where}: field 'grid' is not a grid geometry ({exc})") from None
-    if (int(grid.get("sectors", SECTORS)), int(grid.get("rings", RINGS))) != (SECTORS, RINGS):
-        raise InputError(f"{where}: grid {grid} is not {SECTORS} sectors x {RINGS} rings")
-    return spec
 
 
 def load_actors(folder):
@@ -127,12 +126,13 @@ def load_actors(folder):
 
 
 def load_policy(folder):
-    """probs_fn(grids [N,5,5] numpy) -> probs [N, 5 actors, 5, 5] numpy, for evaluation."""
-    actors, _ = load_actors(folder)
+    """probs_fn(grids [N,S,R] numpy) -> probs [N, S actors, S, R] numpy, for evaluation."""
+    actors, meta = load_actors(folder)
+    shape = grid_spec(meta).shape
 
     @torch.no_grad()
     def probs(grids: np.ndarray) -> np.ndarray:
-        x = torch.from_numpy(np.ascontiguousarray(grids, dtype=np.float32)).reshape(-1, 1, 5, 5)
+        x = torch.from_numpy(np.ascontiguousarray(grids, dtype=np.float32)).reshape((-1, 1) + shape)
         return torch.stack([a(x) for a in actors], dim=1).numpy()
 
     return probs

@@ -1,4 +1,4 @@
-"""Train the five SmartBSP actors with PPO and write a checkpoints folder.
+"""Train the SmartBSP actors (one per target sector) with PPO and write a checkpoints folder.
 
 A preset gives every hyperparameter (`paper`: the published schedule; `default`: the shipped one,
 see docs/training.md); any field can then be overridden. An interrupted run resumes from its last
@@ -8,6 +8,7 @@ Examples:
   smartbsp train --out runs/default
   smartbsp train --out runs/paper --preset paper --seed 8 --variant linear
   smartbsp train --out training/pretrained_fov120_r80cm --fov-deg 120 --range-m 0.8   # another sensor
+  smartbsp train --out runs/grid9x9 --sectors 9 --rings 9 --layers 5   # a finer grid (docs/training.md)
   smartbsp evaluate --checkpoints runs/default --dataset authors --dataset mixed --dataset density:0.2
 """
 import dataclasses
@@ -42,6 +43,8 @@ _FLAGS = {
     "checkpoint_every": (v.COUNT, "batches between resumable checkpoints"),
     "fov_deg": (v.FOV_DEG, "grid geometry: the sensor's field of view in degrees (the paper's 100)"),
     "range_m": (v.POSITIVE, "grid geometry: the sensor's range in metres (the paper's 3.0)"),
+    "sectors": (v.integer(2, 64), "grid size: sectors, one actor each (the paper's 5)"),
+    "rings": (v.integer(3, 64), "grid size: rings (the paper's 5); S^(R-1) paths, scored per span beyond 20,000"),
 }
 
 

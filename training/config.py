@@ -4,7 +4,8 @@
 grids, 3 epochs over 10,000 `authors` grids, Adam at 0.001 for actor and critic, clip 0.2, five
 updates per batch, seed 7. `default` is the schedule this project ships (docs/training.md says
 why it differs). Every field can be overridden from `smartbsp train`, the grid geometry too
-(`fov_deg`, `range_m`: the sensor the actors are trained for; default the paper's 100 deg / 3 m).
+(`fov_deg`, `range_m`: the sensor the actors are trained for, default the paper's 100 deg / 3 m;
+`sectors`, `rings`: the grid's size, default the paper's 5 x 5).
 """
 import dataclasses
 import math
@@ -22,7 +23,7 @@ LR_SCHEDULES = ("constant", "linear")
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Hyperparameters of one PPO run that trains the five actors (target sectors 0..4) together."""
+    """Hyperparameters of one PPO run that trains the actors (one per target sector) together."""
 
     seed: int = 7                    # dataset, initial weights, action sampling: everything
     dataset: str = "authors"         # training grids: authors, mixed or density:P (smartbsp.datasets)
@@ -45,6 +46,8 @@ class TrainConfig:
     cost: str = "paper"              # cost weights preset (smartbsp.cost.COST_PRESETS)
     fov_deg: float = 100.0           # grid geometry: the sensor's field of view (the paper's 100 deg) ...
     range_m: float = 3.0             # ... and range (the paper's 3.0 m); see `spec`
+    sectors: int = 5                 # grid size: sectors (one actor each) ...
+    rings: int = 5                   # ... and rings (the paper's 5 x 5)
     checkpoint_every: int = 500      # batches between resumable checkpoints
 
     def __post_init__(self):
@@ -80,12 +83,12 @@ class TrainConfig:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ValueError(f"{name} must be a number, got {value!r}")
             object.__setattr__(self, name, float(value))  # 120 and 120.0 are one config (and one JSON)
-        GridSpec(fov_deg=self.fov_deg, range_m=self.range_m)  # raises ValueError on a geometry it refuses
+        _ = self.spec  # raises ValueError on a geometry it refuses
 
     @property
     def spec(self) -> GridSpec:
         """The grid geometry the actors train for (cost table, held-out metrics, checkpoint.json)."""
-        return GridSpec(fov_deg=self.fov_deg, range_m=self.range_m)
+        return GridSpec(fov_deg=self.fov_deg, range_m=self.range_m, sectors=self.sectors, rings=self.rings)
 
     @property
     def batches_per_epoch(self) -> int:

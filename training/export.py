@@ -1,13 +1,14 @@
-"""Export a checkpoints folder to a models folder: five ONNX actor files, merged.onnx, manifest.json.
+"""Export a checkpoints folder to a models folder: one ONNX file per actor, merged.onnx, manifest.json.
 
 `export(checkpoints, out) -> Path`:
 1. load the trained actors (`training.checkpoints.load_actors`, hashes checked);
 2. build each actor's graph with `onnx.helper` from its weights (`training.onnx_graph`), write it
    atomically (temporary file, then rename);
 3. re-open each file from disk and check it against the contract: `onnx.checker` (full check, with
-   shape inference), opset 13, IR version 7, single file, input `grid` [N,1,5,5] and output
-   `probs` [N,5,5] with a dynamic batch dimension;
-4. build the merged graph of all five from the weights read back from those files, write and check it;
+   shape inference), opset 13, IR version 7, single file, input `grid` [N,1,S,R] and output
+   `probs` [N,S,R] (the grid the actors were trained for: [N,1,5,5] and [N,5,5] on the paper's)
+   with a dynamic batch dimension;
+4. build the merged graph of all actors from the weights read back from those files, write and check it;
 5. run torch and onnxruntime on the load-time check grids plus 1,000 random ones, a quick check that
    catches a wrong graph (which differs by 1e-2 or more): fail above 1e-4. `smartbsp verify` is the
    full parity check, at 1e-5;
@@ -33,7 +34,7 @@ import torch
 from deploy.models_contract import FORMAT, INPUT_NAME, IR_VERSION, MANIFEST, MERGED, OPSET, OUTPUT_NAME
 from smartbsp.errors import InputError
 from smartbsp.files import write_bytes_atomic
-from smartbsp.grid import RINGS, SECTORS
+from smartbsp.grid import GridSpec
 
 from . import onnx_graph
 from .checkpoints import META, grid_spec, load_actors, sha256_of
@@ -57,8 +58,9 @@ def _dims(value_info) -> list:
             for d in value_info.type.tensor_type.shape.dim]
 
 
-def check_file(path: Path, out_item_shape) -> onnx.ModelProto:
-    """Re-open an exported file and check it against the contract; returns the model."""
+def check_file(path: Path, out_item_shape, grid_shape=(5, 5)) -> onnx.ModelProto:
+    """Re-open an exported file and check it against the contract for a grid of `grid_shape`
+    (sectors, rings); returns the model."""
     model = onnx.load(str(path), load_external_data=False)
     try:
         onnx.checker.check_model(model, full_check=True)
@@ -72,7 +74,7 @@ def check_file(path: Path, out_item_shape) -> onnx.ModelProto:
         problems.append(f"opsets {opsets}, not ai.onnx {OPSET} only")
     if any(t.data_location == onnx.TensorProto.EXTERNAL or len(t.external_data) for t in model.graph.initializer):
         problems.append("external data")
-    ios = (("input", model.graph.input, INPUT_NAME, [1, SECTORS, RINGS]),
+    ios = (("input", model.graph.input, INPUT_NAME, [1, *grid_shape]),
            ("output", model.graph.output, OUTPUT_NAME, list(out_item_shape)))
     for kind, args, name, item in ios:
         if len(args) != 1 or args[0].name != name:
@@ -94,15 +96,15 @@ def _write_model(path: Path, model: onnx.ModelProto) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def _quick_parity(actors, folder: Path):
+def _quick_parity(actors, folder: Path, spec: GridSpec):
     """(max abs difference torch vs onnxruntime, files and merged, number of grids) on fixed and random grids."""
     import onnxruntime as ort
 
     from deploy.actors import check_grids
 
     rng = np.random.default_rng(0)
-    grids = np.concatenate([check_grids(), (rng.random((QUICK_SAMPLES, SECTORS, RINGS)) >= 0.25).astype(np.float32)])
-    x = grids.reshape(-1, 1, SECTORS, RINGS)
+    grids = np.concatenate([check_grids(spec), (rng.random((QUICK_SAMPLES,) + spec.shape) >= 0.25).astype(np.float32)])
+    x = grids.reshape((-1, 1) + spec.shape)
     with torch.no_grad():
         xt = torch.from_numpy(x)
         ref = torch.stack([a(xt) for a in actors], dim=1).numpy()
@@ -178,15 +180,16 @@ def _write_models(checkpoints: Path, actors, meta: dict, spec, out: Path) -> Non
     entries, weights = [], []
     for k, actor in enumerate(actors):
         path = out / actor_file(k)
-        digest = _write_model(path, onnx_graph.actor_model(onnx_graph.actor_weights(actor), f"smartbsp_actor_{k}"))
-        model = check_file(path, [SECTORS, RINGS])
+        digest = _write_model(path, onnx_graph.actor_model(onnx_graph.actor_weights(actor), f"smartbsp_actor_{k}",
+                                                           spec.shape))
+        model = check_file(path, list(spec.shape), spec.shape)
         weights.append(onnx_graph.weights_from_model(model))
         source = sorted(meta["actors"], key=lambda a: a["target_sector"])[k]
         entries.append({"target_sector": k, "path": actor_file(k), "sha256": digest,
                         "source": {"path": source["path"], "sha256": sha256_of(checkpoints / source["path"])}})
-    merged_digest = _write_model(out / MERGED, onnx_graph.merged_model(weights))
-    check_file(out / MERGED, [len(actors), SECTORS, RINGS])
-    diff, n_checked = _quick_parity(actors, out)
+    merged_digest = _write_model(out / MERGED, onnx_graph.merged_model(weights, grid_shape=spec.shape))
+    check_file(out / MERGED, [len(actors), *spec.shape], spec.shape)
+    diff, n_checked = _quick_parity(actors, out, spec)
     log.info("%d actor files and %s written and checked (opset %d, IR %d); torch vs onnxruntime %.1e",
              len(actors), MERGED, OPSET, IR_VERSION, diff)
     skip = {"format", "actors", "variant", "channels", "layers", "grid", "cost", "metrics"}
@@ -197,7 +200,8 @@ def _write_models(checkpoints: Path, actors, meta: dict, spec, out: Path) -> Non
         "merged": {"path": MERGED, "sha256": merged_digest, "output": "probs [N, actor, row, column]",
                    "built_from": [e["path"] for e in entries]},
         "onnx": {"opset": OPSET, "ir_version": IR_VERSION,
-                 "input": "grid float32 [N,1,5,5]", "output": "probs float32 [N,5,5]",
+                 "input": "grid float32 [N,1,{},{}]".format(*spec.shape),
+                 "output": "probs float32 [N,{},{}]".format(*spec.shape),
                  "builder": onnx_graph.PRODUCER, "onnx": onnx.__version__, "torch": torch.__version__},
         "variant": meta.get("variant"),
         "channels": meta.get("channels"),

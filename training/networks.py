@@ -18,7 +18,8 @@ ACTOR_VARIANTS = ("paper", "linear")
 
 
 class Actor(nn.Module):
-    """grid [N,1,5,5] (1 free, 0 occupied) -> probs [N,5,5], each column a softmax over rows."""
+    """grid [N,1,S,R] (1 free, 0 occupied) -> probs [N,S,R], each column a softmax over rows (any grid
+    shape: the weights do not depend on it; 5 x 5 for the paper)."""
 
     def __init__(self, variant: str = "paper", channels: int = 20, layers: int = 2):
         super().__init__()

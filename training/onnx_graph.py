@@ -30,6 +30,7 @@ from onnx import TensorProto, helper, numpy_helper
 from deploy.models_contract import BATCH_DIM, INPUT_NAME, IR_VERSION, OPSET, OUTPUT_NAME
 from smartbsp.grid import RINGS, SECTORS
 
+PAPER_SHAPE = (SECTORS, RINGS)
 PRODUCER = "smartbsp.training.onnx_graph"
 PAD_VALUE = 1.0  # the actor pads its input and its hidden layer with 1.0 (training/networks.py)
 
@@ -57,8 +58,8 @@ def actor_weights(actor) -> dict:
             "variant": actor.variant}
 
 
-def _io(out_shape: Sequence):
-    grid = helper.make_tensor_value_info(INPUT_NAME, TensorProto.FLOAT, [BATCH_DIM, 1, SECTORS, RINGS])
+def _io(out_shape: Sequence, grid_shape: Sequence):
+    grid = helper.make_tensor_value_info(INPUT_NAME, TensorProto.FLOAT, [BATCH_DIM, 1, *grid_shape])
     probs = helper.make_tensor_value_info(OUTPUT_NAME, TensorProto.FLOAT, [BATCH_DIM, *out_shape])
     return grid, probs
 
@@ -99,21 +100,23 @@ def _initializers(weights: Sequence[np.ndarray], biases: Sequence[np.ndarray]) -
     return inits
 
 
-def actor_model(weights: dict, name: str = "smartbsp_actor") -> onnx.ModelProto:
-    """One actor's ONNX model (the contract's per-actor file) from `actor_weights(actor)`."""
+def actor_model(weights: dict, name: str = "smartbsp_actor", grid_shape: Sequence = PAPER_SHAPE) -> onnx.ModelProto:
+    """One actor's ONNX model (the contract's per-actor file: grid [N,1,S,R] -> probs [N,S,R]) from
+    `actor_weights(actor)`, for a grid of `grid_shape` (S, R)."""
     nodes = _conv_nodes(len(weights["weights"]), weights["variant"] == "paper")
     nodes += [
         helper.make_node("Reshape", ["logits", "shape"], ["logits2d"], name="reshape"),
         helper.make_node("Softmax", ["logits2d"], [OUTPUT_NAME], axis=1, name="softmax_rows"),
     ]
     inits = _initializers(weights["weights"], weights["biases"])
-    inits.append(numpy_helper.from_array(np.array([-1, SECTORS, RINGS], dtype=np.int64), "shape"))
-    grid, probs = _io([SECTORS, RINGS])
+    inits.append(numpy_helper.from_array(np.array([-1, *grid_shape], dtype=np.int64), "shape"))
+    grid, probs = _io(list(grid_shape), grid_shape)
     return _model(helper.make_graph(nodes, name, [grid], [probs], initializer=inits))
 
 
-def merged_model(weights: Sequence[dict], name: str = "smartbsp_actors") -> onnx.ModelProto:
-    """All actors as one graph: grid [N,1,5,5] -> probs [N, K actors, 5 rows, 5 columns].
+def merged_model(weights: Sequence[dict], name: str = "smartbsp_actors",
+                 grid_shape: Sequence = PAPER_SHAPE) -> onnx.ModelProto:
+    """All actors as one graph: grid [N,1,S,R] -> probs [N, K actors, S rows, R columns].
 
     The first Conv maps the grid to all K*C channels (the actors' first layers stacked); each hidden
     C -> C Conv is grouped (group = K), so actor k's channels see only actor k's; the last Conv
@@ -137,7 +140,7 @@ def merged_model(weights: Sequence[dict], name: str = "smartbsp_actors") -> onnx
         last[i, i * channels:(i + 1) * channels] = w["weights"][-1][0]
     stacked_w.append(last)
     stacked_b = [np.concatenate([w["biases"][i] for w in weights], axis=0) for i in range(layers)]
-    grid, probs = _io([len(weights), SECTORS, RINGS])
+    grid, probs = _io([len(weights), *grid_shape], grid_shape)
     return _model(helper.make_graph(nodes, name, [grid], [probs], initializer=_initializers(stacked_w, stacked_b)))
 
 

@@ -1,9 +1,11 @@
 """PPO for the one-step SmartBSP problem: sampling paths, their log-probabilities, costs, losses.
 
-A path is one sector row for each of the actor's columns 1..4, sampled from the four column
-distributions; its log-probability is the sum of the four. Its cost is the core's cost toward the
-actor's normalized target, read from the PathSet's tables: path index = `choice_index(rows)`, cost
-= free_cost[target, index] + obs * collides[grid, index]. A whole batch's costs are two gathers.
+A path is one sector row for each of the actor's columns 1..R-1 (1..4 on the paper's grid), sampled
+from the column distributions; its log-probability is the sum over the columns. Its cost is the
+core's cost toward the actor's normalized target, read from tables (`CostTable.build`): on a grid
+whose paths a PathSet enumerates, path index = `choice_index(rows)`, cost = free_cost[target,
+index] + obs * collides[grid, index], two gathers per batch; on finer grids (smartbsp.spans) the
+sum of each span's curvature entry, the end's distance, and obs if any span's cells are occupied.
 
 The clipped surrogate, written for a cost
 -----------------------------------------
@@ -27,11 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from smartbsp.grid import RINGS, SECTORS
 from smartbsp.paths import PathSet
-
-COLUMNS = RINGS - 1  # actor columns 1..4 are the choices; column 0 is not used
-_PLACE = torch.tensor([SECTORS ** (COLUMNS - 1 - j) for j in range(COLUMNS)], dtype=torch.int64)
+from smartbsp.spans import SpanPaths
 
 
 def cost_surrogate_loss(ratio: torch.Tensor, advantage: torch.Tensor, clip: float) -> torch.Tensor:
@@ -48,56 +47,115 @@ SURROGATE_LOSSES = {"cost": cost_surrogate_loss, "published": published_surrogat
 
 
 def column_log_probs(logits: torch.Tensor) -> torch.Tensor:
-    """[..., 4 columns, 5 rows] log-probabilities of columns 1..4 from logits [..., 5 rows, 5 columns]."""
+    """[..., R-1 columns, S rows] log-probabilities of columns 1..R-1 from logits [..., S rows, R columns]."""
     return torch.log_softmax(logits, dim=-2)[..., 1:].transpose(-1, -2)
 
 
 def sample_choices(col_logp: torch.Tensor, samples: int, generator: torch.Generator) -> torch.Tensor:
-    """Rows [N, K, S, 4] drawn from column log-probs [N, K, 4, 5] by inverse CDF (S per grid)."""
-    cdf = col_logp.detach().exp().cumsum(dim=-1).unsqueeze(2)  # [N, K, 1, 4, 5]
-    u = torch.rand(col_logp.shape[:2] + (samples, COLUMNS, 1), generator=generator, dtype=cdf.dtype)
-    return (u > cdf).sum(dim=-1).clamp_(max=SECTORS - 1)
+    """Rows [N, K, S, C] drawn from column log-probs [N, K, C columns, rows] by inverse CDF (S per grid)."""
+    cdf = col_logp.detach().exp().cumsum(dim=-1).unsqueeze(2)  # [N, K, 1, C, rows]
+    u = torch.rand(col_logp.shape[:2] + (samples, col_logp.shape[2], 1), generator=generator, dtype=cdf.dtype)
+    return (u > cdf).sum(dim=-1).clamp_(max=col_logp.shape[-1] - 1)
 
 
 def path_log_prob(col_logp: torch.Tensor, choices: torch.Tensor) -> torch.Tensor:
-    """[N, K, S] log-probability of each sampled path: the sum over its four columns."""
+    """[N, K, S] log-probability of each sampled path: the sum over its columns."""
     n, k, s, c = choices.shape
-    table = col_logp.unsqueeze(2).expand(n, k, s, c, SECTORS)
+    table = col_logp.unsqueeze(2).expand(n, k, s, c, col_logp.shape[-1])
     return table.gather(-1, choices.unsqueeze(-1)).squeeze(-1).sum(dim=-1)
 
 
-def path_index(choices: torch.Tensor) -> torch.Tensor:
-    """Path index (smartbsp.paths.choice_index) of rows [..., 4]."""
-    return (choices * _PLACE).sum(dim=-1)
+def _place(sectors: int, width: int) -> torch.Tensor:
+    """Place values of `width` rows, the first most significant (smartbsp.paths.choice_index)."""
+    return torch.tensor([sectors ** (width - 1 - j) for j in range(width)], dtype=torch.int64)
+
+
+def path_index(choices: torch.Tensor, sectors: int = 5) -> torch.Tensor:
+    """Path index (smartbsp.paths.choice_index) of rows [..., R-1]."""
+    return (choices * _place(sectors, choices.shape[-1])).sum(dim=-1)
 
 
 def column_entropy(col_logp: torch.Tensor) -> torch.Tensor:
-    """[N, K] summed entropy of the four column distributions."""
+    """[N, K] summed entropy of the column distributions."""
     return -(col_logp.exp() * col_logp).sum(dim=(-1, -2))
 
 
 @dataclass(frozen=True)
 class CostTable:
-    """The PathSet's grid-independent costs and a dataset's collision table, as torch tensors.
+    """A PathSet's grid-independent costs and a dataset's collision table, as torch tensors.
 
-    free_cost [K targets, 625]; collides [G grids, 625] (bool); obs: the collision weight.
-    """
+    free_cost [K targets, P]; collides [G grids, P] (bool); obs: the collision weight."""
 
     free_cost: torch.Tensor
     collides: torch.Tensor
     obs: float
+    sectors: int
 
-    @classmethod
-    def build(cls, paths: PathSet, grids: np.ndarray) -> "CostTable":
-        return cls(torch.from_numpy(paths.free_cost.astype(np.float32)),
-                   torch.from_numpy(paths.collisions(grids)), float(paths.weights.obs))
+    @staticmethod
+    def build(paths: PathSet, grids: np.ndarray):
+        """The table of `paths` (a PathSet, or a SpanPaths: `SpanCostTable`) on the dataset `grids`."""
+        if isinstance(paths, SpanPaths):
+            return SpanCostTable.build(paths, grids)
+        return CostTable(torch.from_numpy(paths.free_cost.astype(np.float32)),
+                         torch.from_numpy(paths.collisions(grids)), float(paths.weights.obs), paths.spec.sectors)
 
-    def costs(self, grid_ids: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-        """[N, K, S] cost of path `index` [N, K, S] on grids `grid_ids` [N], actor k toward target k."""
+    def costs(self, grid_ids: torch.Tensor, choices: torch.Tensor) -> torch.Tensor:
+        """[N, K, S] cost of the paths of rows `choices` [N, K, S, R-1] on grids `grid_ids` [N], actor k
+        toward target k."""
+        index = path_index(choices, self.sectors)
         n, k, s = index.shape
         target = torch.arange(k).view(1, k, 1)
         hit = self.collides[grid_ids.view(n, 1, 1), index]
         return self.free_cost[target, index] + self.obs * hit.to(self.free_cost.dtype)
+
+
+@dataclass(frozen=True)
+class SpanCostTable:
+    """The per-span costs of a SpanPaths and a dataset's occupancy, for grids too fine to enumerate.
+
+    A path's cost is dist[target, last row] + the sum over spans of curv[span][entry] + obs if any
+    cell of any span's entry is occupied; `cells[span]` [E, M] lists an entry's cells, padded with
+    the index of an extra always-free cell, so a batch's collisions are gathers, not a table of
+    every path on every grid."""
+
+    dist: torch.Tensor  # [K targets, S rows] weighted
+    curv: tuple  # per span [E] weighted curvature cost
+    cells: tuple  # per span [E, M] int64
+    windows: tuple  # per span (lo, hi): the rows its entry depends on
+    occupied: torch.Tensor  # [G, cells + 1] bool
+    obs: float
+    sectors: int
+
+    @staticmethod
+    def build(paths: SpanPaths, grids: np.ndarray) -> "SpanCostTable":
+        spec = paths.spec
+        cells = []
+        for p in paths.pieces:
+            width = max(int(p.footprint.sum(axis=1).max()), 1)
+            padded = np.full((len(p.curv), width), spec.cells, dtype=np.int64)
+            entry, cell = np.nonzero(p.footprint)
+            slot = np.arange(len(entry)) - np.searchsorted(entry, entry)  # position within its entry
+            padded[entry, slot] = cell
+            cells.append(torch.from_numpy(padded))
+        occupied = np.zeros((len(grids), spec.cells + 1), dtype=bool)
+        occupied[:, :spec.cells] = np.asarray(grids, dtype=np.float32).reshape(len(grids), -1) < 0.5
+        return SpanCostTable(torch.from_numpy((paths.weights.dist * paths.dist_cost).astype(np.float32)),
+                             tuple(torch.from_numpy(p.cost.astype(np.float32)) for p in paths.pieces),
+                             tuple(cells), tuple((p.lo, p.hi) for p in paths.pieces),
+                             torch.from_numpy(occupied), float(paths.weights.obs), spec.sectors)
+
+    def costs(self, grid_ids: torch.Tensor, choices: torch.Tensor) -> torch.Tensor:
+        """[N, K, S] cost of the paths of rows `choices` [N, K, S, R-1] on grids `grid_ids` [N]."""
+        n, k, s, _ = choices.shape
+        target = torch.arange(k).view(1, k, 1)
+        cost = self.dist[target, choices[..., -1]]
+        occupied = self.occupied[grid_ids].view(n, 1, 1, -1).expand(n, k, s, -1)
+        hit = torch.zeros((n, k, s), dtype=torch.bool)
+        for (lo, hi), curv, cells in zip(self.windows, self.curv, self.cells):
+            entry = path_index(choices[..., lo:hi + 1], self.sectors)
+            cost = cost + curv[entry]
+            hit |= occupied.gather(-1, cells[entry].view(n, k, s, -1)).any(dim=-1)
+        return cost + self.obs * hit.to(cost.dtype)
 
 
 def normalise(advantage: torch.Tensor) -> torch.Tensor:

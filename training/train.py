@@ -1,13 +1,13 @@
-"""Training of the five actors: `train(cfg, out_dir) -> Path` (the checkpoints folder).
+"""Training of the actors: `train(cfg, out_dir) -> Path` (the checkpoints folder).
 
-All five actors (target sectors 0..4) train at once as one `ActorBank` with one `CriticBank`, on
-the same grids, each with its own sampled paths, advantages and losses; one Adam step per update
-serves all of them (Adam is element-wise, so the sum of the five losses trains each actor as its
-own optimizer would). Per batch:
+All actors (one per target sector: five on the paper's grid) train at once as one `ActorBank` with
+one `CriticBank`, on the same grids, each with its own sampled paths, advantages and losses; one
+Adam step per update serves all of them (Adam is element-wise, so the sum of the losses trains each
+actor as its own optimizer would). Per batch:
 
 1. actor and critic forward (with autograd) on the batch's grids; sample S paths per grid and
    actor from the detached column distributions; their log-probabilities are the "old" ones;
-2. costs from the PathSet tables; advantage = cost - critic estimate, normalised per actor;
+2. costs from the path tables (`ppo.CostTable.build`); advantage = cost - critic estimate, normalised per actor;
 3. `updates` Adam steps on clipped-surrogate + critic MSE (- entropy bonus, + logit penalty:
    docs/training.md says why it matters); the first step reuses
    the forward of step 1, which is the same computation.
@@ -31,8 +31,8 @@ from smartbsp.cost import CostWeights
 from smartbsp.datasets import make_grids
 from smartbsp.errors import InputError
 from smartbsp.evaluation import actor_planner, evaluate
-from smartbsp.grid import SECTORS, GridSpec
-from smartbsp.paths import PathSet
+from smartbsp.grid import GridSpec
+from smartbsp.spans import paths_for
 
 from . import checkpoints
 from .bank import ActorBank, CriticBank
@@ -43,7 +43,6 @@ from .ppo import (
     column_entropy,
     column_log_probs,
     normalise,
-    path_index,
     path_log_prob,
     sample_choices,
 )
@@ -82,13 +81,14 @@ class _Run:
     def __init__(self, cfg: TrainConfig):
         self.cfg = cfg
         init = torch.Generator().manual_seed(_seed_for(cfg.seed, 1))
-        self.actor = ActorBank(cfg.variant, cfg.channels, SECTORS, init, cfg.layers)
-        self.critic = CriticBank(cfg.critic_channels, cfg.critic_hidden, SECTORS, init)
+        spec = cfg.spec
+        self.actor = ActorBank(cfg.variant, cfg.channels, spec.sectors, init, cfg.layers)
+        self.critic = CriticBank(cfg.critic_channels, cfg.critic_hidden, spec.sectors, init, spec.cells)
         self.params = list(self.actor.parameters()) + list(self.critic.parameters())
         self.optim = torch.optim.Adam(self.params, lr=cfg.lr, fused=True)
         self.sampler = torch.Generator().manual_seed(_seed_for(cfg.seed, 2))
         self.done = 0  # batches completed
-        self.curve = torch.zeros(cfg.total_batches, SECTORS, dtype=torch.float64)
+        self.curve = torch.zeros(cfg.total_batches, spec.sectors, dtype=torch.float64)
 
     def state_dict(self) -> dict:
         return {"config": self.cfg.to_dict(), "done": self.done, "actor": self.actor.state_dict(),
@@ -107,13 +107,14 @@ class _Run:
 def _batch_step(run: _Run, table: CostTable, grids_t: torch.Tensor, ids: torch.Tensor) -> torch.Tensor:
     """One PPO batch on grids `ids`; returns the batch's mean cost per actor [K]."""
     cfg = run.cfg
-    x = grids_t[ids]  # [N, 1, 5, 5]
+    actors = run.actor.actors
+    x = grids_t[ids]  # [N, 1, S, R]
     surrogate = SURROGATE_LOSSES[cfg.surrogate]
-    logits = run.actor.logits(x)  # [N, K, 5, 5]
-    col_logp = column_log_probs(logits)  # [N, K, 4, 5]
+    logits = run.actor.logits(x)  # [N, K, S, R]
+    col_logp = column_log_probs(logits)  # [N, K, R-1, S]
     value = run.critic(x)  # [N, K]
     choices = sample_choices(col_logp, cfg.samples_per_grid, run.sampler)
-    cost = table.costs(ids, path_index(choices))  # [N, K, S]
+    cost = table.costs(ids, choices)  # [N, K, samples]
     logp = path_log_prob(col_logp, choices)
     old_logp = logp.detach()
     advantage = normalise(cost - value.detach().unsqueeze(-1))
@@ -124,13 +125,13 @@ def _batch_step(run: _Run, table: CostTable, grids_t: torch.Tensor, ids: torch.T
             value = run.critic(x)
             logp = path_log_prob(col_logp, choices)
         ratio = torch.exp(logp - old_logp)
-        actor_loss = surrogate(ratio, advantage, cfg.clip) * SECTORS  # mean over batch, summed over actors
-        critic_loss = (value.unsqueeze(-1) - cost).pow(2).mean() * SECTORS
+        actor_loss = surrogate(ratio, advantage, cfg.clip) * actors  # mean over batch, summed over actors
+        critic_loss = (value.unsqueeze(-1) - cost).pow(2).mean() * actors
         loss = actor_loss + critic_loss
         if cfg.entropy_coef > 0.0:
-            loss = loss - cfg.entropy_coef * column_entropy(col_logp).mean() * SECTORS
+            loss = loss - cfg.entropy_coef * column_entropy(col_logp).mean() * actors
         if cfg.logit_penalty > 0.0:
-            loss = loss + cfg.logit_penalty * logits.pow(2).mean() * SECTORS
+            loss = loss + cfg.logit_penalty * logits.pow(2).mean() * actors
         run.optim.zero_grad(set_to_none=True)
         loss.backward()
         run.optim.step()
@@ -144,7 +145,7 @@ def _curve_summary(curve: np.ndarray, points: int = CURVE_POINTS) -> dict:
     means = [curve[lo:hi].mean(axis=0) for lo, hi in zip(edges[:-1], edges[1:])]
     return {"batch_end": [int(e) for e in edges[1:]],
             "mean_cost": [[round(float(v), 3) for v in m] for m in means],
-            "description": "mean cost per batch of each actor (target 0..4), averaged over windows "
+            "description": "mean cost per batch of each actor (target 0..S-1), averaged over windows "
                            "of batches ending at batch_end"}
 
 
@@ -152,14 +153,14 @@ def quick_metrics(actors, grids: int = 2000, seed: int = EVAL_SEED, cost: str = 
                   spec: GridSpec = GridSpec()) -> dict:
     """Success per actor on `grids` held-out `authors` grids of geometry `spec` (a summary stored
     with the weights)."""
-    paths = PathSet(spec, CostWeights.preset(cost))
+    paths = paths_for(spec, CostWeights.preset(cost))
 
     @torch.no_grad()
     def probs(g):
-        x = torch.from_numpy(np.ascontiguousarray(g, dtype=np.float32)).reshape(-1, 1, 5, 5)
+        x = torch.from_numpy(np.ascontiguousarray(g, dtype=np.float32)).reshape((-1, 1) + spec.shape)
         return torch.stack([a(x) for a in actors], dim=1).numpy()
 
-    res = evaluate(actor_planner(probs), make_grids("authors", grids, seed), paths)
+    res = evaluate(actor_planner(probs), make_grids("authors", grids, seed, spec), paths)
     return {"dataset": "authors", "grids": grids, "seed": seed,
             "success_rate": [round(a["success_rate"], 5) for a in res["actors"]],
             "mean_cost_gap": [round(a["mean_cost_gap"], 4) for a in res["actors"]]}
@@ -223,7 +224,7 @@ def train(cfg: TrainConfig, out_dir, *, progress: bool = False, restart: bool = 
           keep_state: bool = False, eval_grids: int = 2000,
           on_batch: Optional[Callable[[int], None]] = None, extra_meta: Optional[dict] = None,
           threads: Optional[int] = 1) -> Path:
-    """Train the five actors with `cfg`, writing a checkpoints folder at `out_dir`; returns it.
+    """Train the actors with `cfg`, writing a checkpoints folder at `out_dir`; returns it.
 
     Resumes from `out_dir/train_state.pt` when an interrupted run of the same config left one
     (a finished run of the same config is returned as is). `on_batch(batches_done)` is called
@@ -249,10 +250,10 @@ def _train(cfg, out_dir, progress, restart, keep_state, eval_grids, on_batch, ex
     if state is not None and state.get("complete"):
         log.info("%s already holds a finished run of this config", out)
         return out
-    grids = make_grids(cfg.dataset, cfg.grids, cfg.seed)
-    paths = PathSet(cfg.spec, CostWeights.preset(cfg.cost))
-    table = CostTable.build(paths, grids)
-    grids_t = torch.from_numpy(grids).reshape(-1, 1, 5, 5)
+    spec = cfg.spec
+    grids = make_grids(cfg.dataset, cfg.grids, cfg.seed, spec)
+    table = CostTable.build(paths_for(spec, CostWeights.preset(cfg.cost)), grids)
+    grids_t = torch.from_numpy(grids).reshape((-1, 1) + spec.shape)
     run = _Run(cfg)
     if state is not None:
         run.load_state_dict(state)
@@ -264,7 +265,8 @@ def _train(cfg, out_dir, progress, restart, keep_state, eval_grids, on_batch, ex
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=cfg.total_batches, initial=run.done, unit="batch", desc="5 actors", smoothing=0.05)
+        bar = tqdm(total=cfg.total_batches, initial=run.done, unit="batch", smoothing=0.05,
+                   desc=f"{spec.sectors} actors, {spec.sectors}x{spec.rings} grid")
     try:
         while run.done < cfg.total_batches:
             epoch, pos = divmod(run.done, bpe)
@@ -299,6 +301,6 @@ def _train(cfg, out_dir, progress, restart, keep_state, eval_grids, on_batch, ex
         _write_state(out, run)
     else:
         (out / STATE).unlink(missing_ok=True)
-    log.info("trained 5 actors in %.1f s (%d batches, %.0f grids/s per actor)", seconds, cfg.total_batches,
-             cfg.grids_seen / max(seconds, 1e-9))
+    log.info("trained %d actors in %.1f s (%d batches, %.0f grids/s per actor)", spec.sectors, seconds,
+             cfg.total_batches, cfg.grids_seen / max(seconds, 1e-9))
     return out

@@ -190,7 +190,7 @@ def test_merged_graph_that_differs_from_files(folder, models):
     bias.CopyFrom(onnx.numpy_helper.from_array(arr, "conv2.folded_bias"))
     _replace_file(folder, "merged.onnx", model.SerializeToString())
     msg = _error(folder)
-    assert str(folder / "merged.onnx") in msg and "differs from the five actor files" in msg
+    assert str(folder / "merged.onnx") in msg and "differs from the 5 actor files" in msg
 
 
 def test_wrong_grid_geometry(folder):
@@ -217,7 +217,7 @@ def test_shipped_models_for_picks_the_folder_trained_for_the_sensor(models, tmp_
         shipped_models_for(GridSpec(fov_deg=90.0, range_m=2.0), shipped)
     msg = str(err.value)
     assert "fov 90 deg / range 2 m" in msg and "smartbsp train --out DIR --fov-deg 90 --range-m 2" in msg
-    assert all(f"fov {fov:g} deg / range {rng:g} m ({f})" in msg for (fov, rng), f in zip(geometries, folders))
+    assert all(f"fov {fov:g} deg / range {rng:g} m / 5x5 ({f})" in msg for (fov, rng), f in zip(geometries, folders))
 
 
 def test_each_shipped_models_folder_is_the_default_for_its_sensor():
