@@ -1,17 +1,21 @@
 """Measure planning-cycle latency on this machine: 360-point scan in, planned path out, p50 and p99.
 
 One cycle is what the car does per replan: the LaserScan ranges to body-frame points, then
-Algorithm 1 (`deploy.planner.Planner.plan`: grid, stop zone, one onnxruntime call for the five
+Algorithm 1 (`deploy.planner.Planner.plan`: grid, stop zone, one onnxruntime call for all the
 actors, argmax paths, collision check, fallbacks) to the sampled path. Scans are synthetic: 360
 beams over 360 degrees, each scan with 0 to 4 round obstacles (radius 0.1 to 0.4 m) placed at
 random 0.6 to 3.5 m ahead (for a sensor of another range, distances and radii scaled by range / 3 m),
 so the planner's branches (direct, actor, fallback target, exact fallback, blocked) all occur; the
-counts and each branch's p50 are printed. Runs the onnxruntime planner and the exact planner (all
-625 paths); bench/plan_latency.py adds the same pipeline with PyTorch eager actors.
+counts and each branch's p50 are printed. Runs, for every shipped grid size of the sensor (5 x 5
+and 7 x 7 for the default 100 deg / 3 m; `--sectors`/`--rings` pick one), the onnxruntime planner
+and the exact planner (all 625 paths on 5 x 5, the dynamic programme over spans on finer grids),
+side by side in one run; bench/plan_latency.py adds the same pipeline with PyTorch eager actors,
+bench/grid_sizes.py the exact planner's latency against grid size.
 
 Examples:
   smartbsp bench
   smartbsp bench --fov-deg 120 --range-m 0.8          # the shipped models for that sensor
+  smartbsp bench --sectors 7 --rings 7                # one grid size
   smartbsp bench --models deploy/models --cycles 10000 --cpu 0 --json bench.json
 """
 import logging
@@ -194,11 +198,15 @@ def report(results: Sequence[Latency], baseline: str, cycles: int) -> None:
 
 def add_arguments(parser):
     parser.add_argument("--models", metavar="DIR", default=None,
-                        help="models folder, benched for the grid it was trained for (default: the shipped "
-                             "models trained for --fov-deg/--range-m)")
+                        help="models folder, benched for the grid it was trained for (default: every shipped "
+                             "models folder trained for --fov-deg/--range-m, each grid size)")
     parser.add_argument("--fov-deg", type=v.FOV_DEG, default=100.0,
                         help="sensor field of view without --models (default 100)")
     parser.add_argument("--range-m", type=v.POSITIVE, default=3.0, help="sensor range without --models (default 3.0)")
+    parser.add_argument("--sectors", type=v.integer(2, 64), default=None,
+                        help="without --models: only the shipped models of this many sectors (default: all)")
+    parser.add_argument("--rings", type=v.integer(3, 64), default=None,
+                        help="without --models: only the shipped models of this many rings (default: all)")
     parser.add_argument("--cycles", type=v.integer(1, 10_000_000), default=10000,
                         help="timed cycles per pipeline (default 10000)")
     parser.add_argument("--scans", type=v.integer(1, 100_000), default=500,
@@ -210,31 +218,59 @@ def add_arguments(parser):
     parser.add_argument("--json", metavar="FILE", type=v.OUT_FILE, help="write the figures here")
 
 
+def shipped_grids(spec, sectors: Optional[int], rings: Optional[int]) -> list:
+    """The shipped models folders trained for the sensor of `spec` (any grid size, or the size asked
+    for), smallest grid first; ModelsError as from shipped_models_for when there is none."""
+    from .actors import SHIPPED_MODELS, ModelsError, models_grid, shipped_models_for
+
+    found = []
+    for folder in SHIPPED_MODELS:
+        try:
+            grid = models_grid(folder)
+        except ModelsError:
+            continue
+        if (grid.replace(sectors=spec.sectors, rings=spec.rings).matches(spec.to_dict())
+                and sectors in (None, grid.sectors) and rings in (None, grid.rings)):
+            found.append((grid.cells, folder, grid))
+    if not found:
+        want = spec.replace(sectors=sectors or spec.sectors, rings=rings or spec.rings)
+        return [(shipped_models_for(want), want)]  # raises, naming what is shipped
+    return [(folder, grid) for _, folder, grid in sorted(found)]
+
+
 def run(args) -> int:
     from smartbsp.grid import GridSpec
+    from smartbsp.paths import MAX_ENUMERATED, n_paths
 
-    from .actors import load_actors, models_grid, shipped_models_for
+    from .actors import load_actors, models_grid
 
     if args.cycles < 1 or args.scans < 1:
         raise InputError("--cycles and --scans must be >= 1")
     pin_cpu(args.cpu)
     if args.models:
-        models, spec = args.models, models_grid(args.models)
+        folders = [(args.models, models_grid(args.models))]
     else:
         try:
             spec = GridSpec(fov_deg=args.fov_deg, range_m=args.range_m)
         except ValueError as exc:
             raise InputError(f"--fov-deg/--range-m: {exc}") from None
-        models = shipped_models_for(spec)
-    actors = load_actors(models, spec, providers=args.providers.split(","))
-    log.info("models %s, grid fov %g deg / range %g m", actors.folder, spec.fov_deg, spec.range_m)
-    scans = make_scans(args.scans, args.seed, scale=spec.range_m / GridSpec().range_m)
-    results = measure([planner_pipeline("onnxruntime", actors, spec), planner_pipeline("exact (625 paths)", None, spec),
-                       actors_pipeline("onnxruntime actors only", actors, spec, scans)], scans, args.cycles)
-    report(results, "onnxruntime", args.cycles)
+        folders = shipped_grids(spec, args.sectors, args.rings)
+    pipelines, loaded = [], []
+    scans = make_scans(args.scans, args.seed, scale=folders[0][1].range_m / GridSpec().range_m)
+    for models, spec in folders:
+        actors = load_actors(models, spec, providers=args.providers.split(","))
+        size = f"{spec.sectors}x{spec.rings}"
+        exact = f"{n_paths(spec)} paths" if n_paths(spec) <= MAX_ENUMERATED else "DP"
+        log.info("models %s, grid fov %g deg / range %g m, %s", actors.folder, spec.fov_deg, spec.range_m, size)
+        pipelines += [planner_pipeline(f"onnxruntime {size}", actors, spec),
+                      planner_pipeline(f"exact {size} ({exact})", None, spec),
+                      actors_pipeline(f"onnxruntime actors {size}", actors, spec, scans)]
+        loaded.append(str(actors.folder))
+    results = measure(pipelines, scans, args.cycles)
+    report(results, pipelines[0][0], args.cycles)
     if args.json:
         from smartbsp.files import write_json_atomic
 
-        write_json_atomic(args.json, {"machine": machine(), "models": str(actors.folder),
+        write_json_atomic(args.json, {"machine": machine(), "models": loaded,
                                       "results": [r.to_dict() for r in results]})
     return 0

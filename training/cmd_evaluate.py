@@ -5,13 +5,16 @@ occupied cell. `--planner exact` scores all 625 paths; `--models DIR` runs ONNX 
 onnxruntime; `--checkpoints DIR` runs trained PyTorch actors. Writes a JSON file with `--json`.
 
 The grid geometry (which decides every path's cells) is the one the models or checkpoints were
-trained for (their manifest's or checkpoint.json's `grid`); the exact planner uses `--fov-deg` and
-`--range-m` (default the paper's 100 deg / 3.0 m). Flags that contradict trained actors are refused.
+trained for (their manifest's or checkpoint.json's `grid`, its size included); the exact planner
+uses `--fov-deg`, `--range-m`, `--sectors` and `--rings` (default the paper's 100 deg / 3.0 m,
+5 x 5; on grids too fine to enumerate it is the dynamic programme of smartbsp.spans). Flags that
+contradict trained actors are refused.
 
 Examples:
   smartbsp evaluate --planner exact --dataset authors --samples 10000 --seed 1 --json exact.json
   smartbsp evaluate --models deploy/models --dataset mixed --samples 10000 --seed 1
   smartbsp evaluate --planner exact --fov-deg 120 --range-m 0.8 --dataset authors --seed 1
+  smartbsp evaluate --models deploy/models_7x7 --dataset authors --samples 2000
 """
 import logging
 
@@ -40,6 +43,10 @@ def add_arguments(parser):
                         help="grid field of view (default: the models' or checkpoints' grid, else 100)")
     parser.add_argument("--range-m", type=v.POSITIVE, default=None,
                         help="grid range (default: the models' or checkpoints' grid, else 3.0)")
+    parser.add_argument("--sectors", type=v.integer(2, 64), default=None,
+                        help="grid sectors (default: the models' or checkpoints' grid, else 5)")
+    parser.add_argument("--rings", type=v.integer(3, 64), default=None,
+                        help="grid rings (default: the models' or checkpoints' grid, else 5)")
     parser.add_argument("--json", metavar="FILE", type=v.OUT_FILE, help="write the results here")
 
 
@@ -57,14 +64,15 @@ def _spec(args):
 
         trained = grid_spec(read_meta(args.checkpoints), f"{args.checkpoints}/checkpoint.json")
     base = trained or GridSpec()
+    flags = {name: getattr(args, name) for name in ("fov_deg", "range_m", "sectors", "rings")
+             if getattr(args, name) is not None}
     try:
-        spec = GridSpec(fov_deg=base.fov_deg if args.fov_deg is None else args.fov_deg,
-                        range_m=base.range_m if args.range_m is None else args.range_m)
+        spec = base.replace(**flags)
     except ValueError as exc:
-        raise InputError(f"--fov-deg/--range-m: {exc}") from None
+        raise InputError(f"--fov-deg/--range-m/--sectors/--rings: {exc}") from None
     if trained is not None and not trained.matches(spec.to_dict()):
-        raise InputError(f"{args.models or args.checkpoints}: trained for fov {trained.fov_deg:g} deg / range "
-                         f"{trained.range_m:g} m, but --fov-deg/--range-m ask for {spec.fov_deg:g} / {spec.range_m:g}")
+        raise InputError(f"{args.models or args.checkpoints}: trained for grid {trained.to_dict()}, but "
+                         f"--fov-deg/--range-m/--sectors/--rings ask for {spec.to_dict()}")
     return spec
 
 
@@ -84,10 +92,10 @@ def run(args) -> int:
     from smartbsp.cost import CostWeights
     from smartbsp.datasets import make_grids
     from smartbsp.evaluation import evaluate, exact_planner
-    from smartbsp.paths import PathSet
+    from smartbsp.spans import paths_for
 
     spec = _spec(args)
-    paths = PathSet(spec, CostWeights.preset(args.cost), inflation=args.inflation)
+    paths = paths_for(spec, CostWeights.preset(args.cost), inflation=args.inflation)
     if args.planner == "exact":
         kind, planner = "exact", exact_planner(paths)
     else:
@@ -97,15 +105,16 @@ def run(args) -> int:
                "datasets": {}}
     for name in args.dataset or ["authors"]:
         try:
-            grids = make_grids(name, args.samples, args.seed)
+            grids = make_grids(name, args.samples, args.seed, spec)
         except ValueError as exc:
             raise InputError(f"--dataset: {exc}") from None
         res = evaluate(planner, grids, paths)
         results["datasets"][name] = res
         rates = " ".join(f"{a['success_rate']:.4f}" for a in res["actors"])
-        log.info("%s on %s (%d grids, fov %g deg / range %g m): success per actor %s, feasible %.4f, "
-                 "mean cost gap %.3f, %.2f us/grid", kind, name, args.samples, spec.fov_deg, spec.range_m, rates,
-                 res["feasible_fraction"], sum(a["mean_cost_gap"] for a in res["actors"]) / 5, res["time_per_grid_us"])
+        log.info("%s on %s (%d grids, fov %g deg / range %g m, %dx%d): success per actor %s, feasible %.4f, "
+                 "mean cost gap %.3f, %.2f us/grid", kind, name, args.samples, spec.fov_deg, spec.range_m,
+                 spec.sectors, spec.rings, rates, res["feasible_fraction"],
+                 sum(a["mean_cost_gap"] for a in res["actors"]) / spec.sectors, res["time_per_grid_us"])
     if args.json:
         write_json_atomic(args.json, results)
         log.info("wrote %s", args.json)

@@ -70,7 +70,7 @@ def run(args) -> int:
     reference = parity.torch_probs(actors)
     reference64 = parity.torch_probs(actors, double=True)
     try:
-        sets = parity.dataset_sets(args.dataset or DEFAULT_DATASETS, args.samples, args.seed)
+        sets = parity.dataset_sets(args.dataset or DEFAULT_DATASETS, args.samples, args.seed, spec)
     except ValueError as exc:
         raise InputError(f"--dataset: {exc}") from None
     ok = True
@@ -95,6 +95,9 @@ def run(args) -> int:
             logged += 1
         ok &= fig.ok(args.tol)
         report["sets"].append(dataclasses.asdict(fig))
+    if args.exhaustive and spec.shape != (parity.SECTORS, parity.RINGS):
+        raise InputError(f"--exhaustive: only the 5 x 5 grid's 2^25 binary grids can be run; {args.models} "
+                         f"is for a {spec.sectors} x {spec.rings} grid")
     if args.exhaustive:
         stop = parity.N_BINARY if args.limit is None else min(args.limit, parity.N_BINARY)
         log.info("exhaustive: %d binary grids through PyTorch and the merged graph, %d per batch", stop, args.batch)

@@ -19,7 +19,9 @@ within the tolerance cannot be told apart at it) is a tie: it is reported like a
 apart, and does not fail parity; every other disagreement does. A plan that differs only because
 of ties counts the same way.
 
-`exhaustive` does the first two over all 2^25 binary grids, in batches, against the merged graph.
+`exhaustive` does the first two over all 2^25 binary grids of the paper's 5 x 5 grid, in batches,
+against the merged graph (a finer grid has too many: 2^49 on 7 x 7). Other grid sizes: the grid
+sets and the planner take their shape from the models' grid.
 """
 import copy
 import dataclasses
@@ -33,22 +35,22 @@ import numpy as np
 import torch
 
 from smartbsp.grid import RINGS, SECTORS, GridSpec
-from smartbsp.paths import choice_index, probs_to_choices
+from smartbsp.paths import probs_to_choices
 
 log = logging.getLogger("smartbsp.verify")
 
 TOL = 1e-5
 TIE_TOL = 1e-5
-CELLS = SECTORS * RINGS
+CELLS = SECTORS * RINGS  # the exhaustive check's 5 x 5 grid
 N_BINARY = 1 << CELLS
 ORT_CHUNK = 1 << 12  # onnxruntime runs the merged graph fastest per grid on a few thousand at once
 
 
-def edge_grids() -> np.ndarray:
-    """All free, all occupied, each single occupied cell, each single free cell: [52, 5, 5]."""
-    eye = np.eye(CELLS, dtype=np.float32).reshape(-1, SECTORS, RINGS)
-    return np.concatenate([np.ones((1, SECTORS, RINGS), np.float32), np.zeros((1, SECTORS, RINGS), np.float32),
-                           1.0 - eye, eye])
+def edge_grids(spec: GridSpec = GridSpec()) -> np.ndarray:
+    """All free, all occupied, each single occupied cell, each single free cell: [2 + 2 S R, S, R]."""
+    shape = spec.shape
+    eye = np.eye(spec.cells, dtype=np.float32).reshape((-1,) + shape)
+    return np.concatenate([np.ones((1,) + shape, np.float32), np.zeros((1,) + shape, np.float32), 1.0 - eye, eye])
 
 
 def binary_grids(start: int, stop: int) -> np.ndarray:
@@ -60,12 +62,12 @@ def binary_grids(start: int, stop: int) -> np.ndarray:
 
 def grid_text(grid: np.ndarray) -> str:
     """A grid as rows of '.' (free) and '#' (occupied), row 0 (leftmost sector) first."""
-    return "/".join("".join("." if v > 0.5 else "#" for v in row) for row in np.asarray(grid).reshape(SECTORS, RINGS))
+    return "/".join("".join("." if v > 0.5 else "#" for v in row) for row in np.asarray(grid))
 
 
 def torch_probs(actors, batch: int = 1 << 14, channels_last: bool = False, double: bool = False
                 ) -> Callable[[np.ndarray], np.ndarray]:
-    """probs_fn(grids [N,5,5]) -> [N, 5 actors, 5, 5] from the PyTorch actors' own forward, in batches.
+    """probs_fn(grids [N,S,R]) -> [N, S actors, S, R] from the PyTorch actors' own forward, in batches.
 
     `channels_last` runs the same modules with channels-last tensors, which torch's CPU convolution
     runs about twice as fast on these 5x5 grids (the results differ from the default layout by
@@ -78,7 +80,9 @@ def torch_probs(actors, batch: int = 1 << 14, channels_last: bool = False, doubl
         actors = [copy.deepcopy(a).to(memory_format=torch.channels_last) for a in actors]
 
     def probs(grids: np.ndarray) -> np.ndarray:
-        x = torch.from_numpy(np.ascontiguousarray(grids, dtype=np.float32).reshape(-1, 1, SECTORS, RINGS))
+        grids = np.ascontiguousarray(grids, dtype=np.float32)
+        shape = grids.shape[-2:]
+        x = torch.from_numpy(grids.reshape((-1, 1) + shape))
         if channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         if double:
@@ -89,8 +93,8 @@ def torch_probs(actors, batch: int = 1 << 14, channels_last: bool = False, doubl
                 part = x[start:start + batch]
                 out.append(torch.stack([a(part) for a in actors], dim=1).numpy())
         if double:
-            return np.concatenate(out).astype(np.float64) if out else np.zeros((0, len(actors), SECTORS, RINGS))
-        return np.concatenate(out) if out else np.zeros((0, len(actors), SECTORS, RINGS), np.float32)
+            return np.concatenate(out).astype(np.float64) if out else np.zeros((0, len(actors)) + shape)
+        return np.concatenate(out) if out else np.zeros((0, len(actors)) + shape, np.float32)
 
     return probs
 
@@ -118,7 +122,7 @@ class GraphFigures:
 
     max_abs_diff: float
     argmax_mismatch_grids: int  # grids with an argmax difference that is not a tie
-    path_mismatch_grids: int  # grids whose argmax path index (choice_index) of an actor differs, ties aside
+    path_mismatch_grids: int  # grids whose argmax path (its rows) of an actor differs, ties aside
     tie_grids: int = 0  # grids whose only argmax differences are ties
     max_abs_diff_float64: float = float("nan")  # against torch in float64: this graph's own float32 error
 
@@ -171,7 +175,7 @@ def graph_figures(grids: np.ndarray, ref: np.ndarray, got: np.ndarray, graph: st
     found = disagreements(graph, grids, ref, got, offset, tie_tol)
     real = {d.grid - offset for d in found if not d.tie}
     tied = {d.grid - offset for d in found} - real
-    paths = np.any(choice_index(probs_to_choices(ref)) != choice_index(probs_to_choices(got)), axis=1)
+    paths = np.any(probs_to_choices(ref) != probs_to_choices(got), axis=(1, 2))
     paths[list(tied)] = False
     figures = GraphFigures(float(np.max(np.abs(got - ref))) if ref.size else 0.0, len(real), int(paths.sum()),
                            len(tied))
@@ -190,7 +194,7 @@ class _TorchLookup:
 
 def grid_points(grid: np.ndarray, spec: GridSpec) -> np.ndarray:
     """Body-frame points [M, 2] that bin to `grid`: the centre of every occupied cell."""
-    occupied = np.asarray(grid).reshape(SECTORS, RINGS) < 0.5
+    occupied = np.asarray(grid).reshape(spec.shape) < 0.5
     return spec.cell_centers()[occupied]
 
 
@@ -325,7 +329,8 @@ def exhaustive(reference: Callable, runtime, batch: int = 1 << 16, stop: int = N
     return figures
 
 
-def dataset_sets(datasets: Sequence[str], samples: int, seed: int) -> List[Tuple[str, np.ndarray]]:
+def dataset_sets(datasets: Sequence[str], samples: int, seed: int, spec: GridSpec = GridSpec()
+                 ) -> List[Tuple[str, np.ndarray]]:
     from smartbsp.datasets import make_grids
 
-    return [(name, make_grids(name, samples, seed)) for name in datasets] + [("edge cases", edge_grids())]
+    return [(name, make_grids(name, samples, seed, spec)) for name in datasets] + [("edge cases", edge_grids(spec))]

@@ -149,11 +149,13 @@ def _finite_or_none(x: float) -> Optional[float]:
 
 
 def planner_spec(world: World) -> GridSpec:
-    """The planner's grid from the world's sensor override, else the paper's 100 deg / 3 m."""
+    """The planner's grid from the world's sensor override, else the paper's 100 deg / 3 m, 5 x 5."""
     s = world.sensor
     fov = s.fov_deg if s is not None and s.fov_deg is not None else 100.0
     rng = s.range_m if s is not None and s.range_m is not None else 3.0
-    return GridSpec(fov_deg=fov, range_m=rng)
+    sectors = s.sectors if s is not None and s.sectors is not None else GridSpec().sectors
+    rings = s.rings if s is not None and s.rings is not None else GridSpec().rings
+    return GridSpec(fov_deg=fov, range_m=rng, sectors=sectors, rings=rings)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -52,6 +52,10 @@ def add_arguments(parser) -> None:
                        help="output folder (default runs/<world name>, the name made a safe folder name)")
     add_map_world_arguments(run_p)
     add_log_arguments(run_p)
+    run_p.add_argument("--sectors", type=v.integer(2, 64),
+                       help="planner grid sectors (default: the world's sensor's, else 5)")
+    run_p.add_argument("--rings", type=v.integer(3, 64),
+                       help="planner grid rings (default: the world's sensor's, else 5)")
     sweep_p = sub.add_parser("sweep", help="many seeded worlds in parallel, summary table per planner")
     sweep_p.add_argument("--generator", required=True, help="scenario1 | scenario2 | car_test1 | car_test2")
     sweep_p.add_argument("--worlds", type=v.integer(1, MAX_SWEEP_WORLDS), default=100,
@@ -212,12 +216,29 @@ def summary_line(data: Dict[str, Any]) -> str:
                 p50=data["plan_latency_ms"]["p50"], p99=data["plan_latency_ms"]["p99"], **data)
 
 
+def with_grid_size(world, sectors: Optional[int], rings: Optional[int]):
+    """`world` with the planner's grid size set where given (the command line over the world file)."""
+    if sectors is None and rings is None:
+        return world
+    from smartbsp.grid import GridSpec
+    from twin.world import SensorOverride
+
+    s = world.sensor or SensorOverride()
+    size = {"sectors": s.sectors if sectors is None else sectors, "rings": s.rings if rings is None else rings}
+    try:
+        GridSpec(**{k: v for k, v in size.items() if v is not None})
+    except ValueError as exc:
+        raise InputError(f"--sectors/--rings: {exc}") from None
+    return replace(world, sensor=replace(s, **size))
+
+
 def _run_one(args) -> int:
     has_display = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
     if args.gui and sys.platform.startswith("linux") and not has_display:
         # PyBullet's GUI would print "cannot connect to X server" and end the process itself
         raise InputError("--gui needs a display (DISPLAY is not set); run headless without --gui")
     world, source = resolve_world(args.world, args.start, args.goal, args.goal_tolerance, args.time_limit)
+    world = with_grid_size(world, args.sectors, args.rings)
     out = output_folder(args.out, world)
     result = run_closed_loop(world, args.planner, args.models, args.vehicle, args.tracker, args.seed, args.gui,
                              _config(args), world_file=source, log_path=log_path_for(args, out))

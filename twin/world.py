@@ -22,6 +22,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 import numpy as np
 
 from smartbsp.errors import InputError
+from smartbsp.grid import MIN_RINGS, MIN_SECTORS
 from smartbsp.validate import MAX_COORDINATE_M
 
 log = logging.getLogger(__name__)
@@ -95,9 +96,12 @@ Obstacle = Union[Circle, Box, Polygon]
 class SensorOverride:
     fov_deg: Optional[float] = None
     range_m: Optional[float] = None
+    sectors: Optional[int] = None  # the planner's grid size (default the paper's 5 x 5)
+    rings: Optional[int] = None
 
     def to_dict(self) -> Dict[str, Any]:
-        return {k: v for k, v in (("fov_deg", self.fov_deg), ("range_m", self.range_m)) if v is not None}
+        return {k: v for k, v in (("fov_deg", self.fov_deg), ("range_m", self.range_m), ("sectors", self.sectors),
+                                  ("rings", self.rings)) if v is not None}
 
 
 @dataclass(frozen=True)
@@ -218,13 +222,19 @@ def world_from_dict(data: Any, source: str = "<world>") -> World:
     sensor = None
     if d.get("sensor") is not None:
         s = f.mapping(d["sensor"], "sensor")
-        for key in sorted(set(s) - {"fov_deg", "range_m"}):
-            f.fail("sensor." + key, "unknown field (expected fov_deg, range_m)")
+        for key in sorted(set(s) - {"fov_deg", "range_m", "sectors", "rings"}):
+            f.fail("sensor." + key, "unknown field (expected fov_deg, range_m, sectors, rings)")
         fov = f.positive(s["fov_deg"], "sensor.fov_deg") if "fov_deg" in s else None
         if fov is not None and fov > 360.0:
             f.fail("sensor.fov_deg", "must be <= 360, got {!r}".format(s["fov_deg"]))
         rng = f.positive(s["range_m"], "sensor.range_m") if "range_m" in s else None
-        sensor = SensorOverride(fov_deg=fov, range_m=rng)
+        size = {}
+        for key, least in (("sectors", MIN_SECTORS), ("rings", MIN_RINGS)):
+            value = s.get(key)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < least):
+                f.fail("sensor." + key, f"expected an integer >= {least}, got {_describe(value)}")
+            size[key] = value
+        sensor = SensorOverride(fov_deg=fov, range_m=rng, **size)
     vehicle = d.get("vehicle")
     if vehicle is not None and vehicle not in VEHICLES:
         f.fail("vehicle", "expected one of {}, got {}".format("|".join(VEHICLES), _describe(vehicle)))

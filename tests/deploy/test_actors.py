@@ -302,14 +302,14 @@ def test_bench_smoke(models, tmp_path):
     out = tmp_path / "bench.json"
     assert main(["bench", "--models", str(models), "--cycles", "30", "--scans", "10", "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
-    assert [r["name"] for r in doc["results"]] == ["onnxruntime", "exact (625 paths)", "onnxruntime actors only"]
+    assert [r["name"] for r in doc["results"]] == ["onnxruntime 5x5", "exact 5x5 (625 paths)", "onnxruntime actors 5x5"]
     assert all(r["p50_us"] > 0 and r["cycles"] == 30 for r in doc["results"])
     assert sum(doc["results"][0]["sources"].values()) == 30
     # without --models: the shipped models of the sensor, on scenes scaled to its range
     assert main(["bench", "--fov-deg", "120", "--range-m", "0.8", "--cycles", "30", "--scans", "10",
                  "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
-    assert Path(doc["models"]).name == "models_fov120_r80cm"
+    assert [Path(m).name for m in doc["models"]] == ["models_fov120_r80cm"]
     assert doc["results"][0]["sources"].get("direct", 0) < 30  # obstacles within the 0.8 m grid
     near = cmd_bench.make_scans(20, seed=1, scale=0.8 / 3.0)
     np.testing.assert_allclose(near, scans * (0.8 / 3.0))
