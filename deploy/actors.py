@@ -8,10 +8,12 @@ against the configured sensor's grid, one actor per target sector, every file's 
 version, names, shapes, and that each column of `probs` is a softmax over the rows) and raises
 `ModelsError`, naming the file, on the first thing that is wrong.
 
-Actors are trained for one grid geometry (the sensor's field of view and range). One models folder
-per geometry is shipped (`SHIPPED_MODELS`: the paper's 100 deg / 3 m in deploy/models, the real-car
-tests' 120 and 180 deg / 0.8 m beside it); `shipped_models_for(spec)` is the one whose manifest grid
-is the configured sensor's, what every command uses when `--models` is not given.
+Actors are trained for one grid geometry (the sensor's field of view and range, and the grid's
+sectors and rings). One models folder per geometry is shipped (`SHIPPED_MODELS`: the paper's
+100 deg / 3 m, 5 x 5 in deploy/models, the real-car tests' 120 and 180 deg / 0.8 m beside it, and
+the paper's sensor on a 7 x 7 grid in deploy/models_7x7); `shipped_models_for(spec)` is the one
+whose manifest grid is the configured sensor's grid, what every command uses when `--models` is
+not given.
 
 The planner needs all actors every cycle, so they run as one graph in one onnxruntime call:
 grid [N,1,S,R] -> probs [N, S actors, S rows, R columns]. `smartbsp export` ships that graph as
@@ -46,6 +48,7 @@ SHIPPED_MODELS = (
     DEFAULT_MODELS,
     DEFAULT_MODELS.parent / "models_fov120_r80cm",  # the paper's real-car test 1: 120 deg / 0.8 m
     DEFAULT_MODELS.parent / "models_fov180_r80cm",  # the paper's real-car test 2: 180 deg / 0.8 m
+    DEFAULT_MODELS.parent / "models_7x7",  # the paper's sensor, 100 deg / 3.0 m, on a finer 7 x 7 grid
 )
 DEFAULT_PROVIDERS = ("CPUExecutionProvider",)
 CHECK_TOL = 1e-5  # merged graph against the five files, and softmax column sums, at load time

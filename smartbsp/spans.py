@@ -21,6 +21,8 @@ per-sample values, each owned by its span. The `authors` term (a discrete curvat
 triples) couples five control points where a triple straddles two spans; that still fits the
 programme's state on grids of up to 5 rings, and is refused beyond.
 """
+import functools
+
 import numpy as np
 
 from . import bspline
@@ -264,9 +266,11 @@ class SpanPaths:
         return ctrl, bspline.sample(ctrl, self.samples)[0]
 
 
+@functools.lru_cache(maxsize=16)
 def paths_for(spec: GridSpec, weights: CostWeights = CostWeights(), samples: int = None, inflation: float = 0.0):
     """The grid's candidate paths: a PathSet while they are few enough to enumerate (its dense
-    tables are the fastest for training and batches), else a SpanPaths; both give the same costs."""
+    tables are the fastest for training and batches), else a SpanPaths; both give the same costs.
+    Built once per process for each geometry (they are read-only): planners share them."""
     if n_paths(spec) <= MAX_ENUMERATED:
         return PathSet(spec, weights, samples, inflation)
     return SpanPaths(spec, weights, samples, inflation)

@@ -221,11 +221,12 @@ def test_shipped_models_for_picks_the_folder_trained_for_the_sensor(models, tmp_
 
 
 def test_each_shipped_models_folder_is_the_default_for_its_sensor():
-    expected = {(100.0, 3.0): DEFAULT_MODELS, (120.0, 0.8): REPO / "deploy" / "models_fov120_r80cm",
-                (180.0, 0.8): REPO / "deploy" / "models_fov180_r80cm"}
+    expected = {(100.0, 3.0, 5): DEFAULT_MODELS, (120.0, 0.8, 5): REPO / "deploy" / "models_fov120_r80cm",
+                (180.0, 0.8, 5): REPO / "deploy" / "models_fov180_r80cm",
+                (100.0, 3.0, 7): REPO / "deploy" / "models_7x7"}
     assert sorted(SHIPPED_MODELS) == sorted(expected.values())
-    for (fov, rng), folder in expected.items():
-        spec = GridSpec(fov_deg=fov, range_m=rng)
+    for (fov, rng, size), folder in expected.items():
+        spec = GridSpec(fov_deg=fov, range_m=rng, sectors=size, rings=size)
         assert models_grid(folder) == spec and shipped_models_for(spec) == folder
         assert load_actors(shipped_models_for(spec), spec).folder == folder
     with pytest.raises(ModelsError, match="smartbsp train --out DIR --fov-deg 360 --range-m 12"):

@@ -17,13 +17,13 @@ GRID = {"fov_deg": 120.0, "range_m": 0.8, "sectors": 5, "rings": 5}
 
 def test_train_export_evaluate_verify_for_a_120_deg_08_m_sensor(tmp_path, monkeypatch):
     used = []
-    real = train_module.PathSet
+    real = train_module.paths_for
 
     def recording(spec, *args, **kwargs):
         used.append(spec)
         return real(spec, *args, **kwargs)
 
-    monkeypatch.setattr(train_module, "PathSet", recording)
+    monkeypatch.setattr(train_module, "paths_for", recording)
     ck, models = tmp_path / "ck", tmp_path / "models"
     assert main(["train", "--out", str(ck), "--preset", "paper", "--grids", "20", "--epochs", "1",
                  "--fov-deg", "120", "--range-m", "0.8", "--no-progress", "--eval-grids", "20"]) == 0
