@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from deploy import cmd_bench
-from deploy.planner import Planner, PlannerConfig
+from deploy.planner import PlannerConfig
 from smartbsp.grid import GridSpec, bin_scan
 from smartbsp.paths import MAX_ENUMERATED, PathSet, n_paths
 from smartbsp.spans import SpanPaths

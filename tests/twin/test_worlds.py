@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from smartbsp.errors import InputError
+from smartbsp.grid import GridSpec
 from twin.generators import GENERATORS, SHIPPED_SEEDS, SOLVABLE_CLEARANCE_M, generate, shipped_world_path
 from twin.world import (
     Box,
@@ -73,6 +74,8 @@ _DELETE = object()
     ({"obstacles.1.type": "sphere"}, "obstacles[1].type: expected circle|box|polygon"),
     ({"obstacles.1.type": _DELETE}, "obstacles[1].type: missing required field"),
     ({"sensor.fov_deg": 400}, "sensor.fov_deg: must be <= 360"),
+    ({"sensor.rings": 2}, "sensor.rings: expected an integer >= 3"),
+    ({"sensor.sectors": 7.5}, "sensor.sectors: expected an integer >= 2"),
     ({"vehicle": "truck"}, "vehicle: expected one of jetracer|diffdrive"),
 ])
 def test_malformed_worlds_name_the_file_and_field(tmp_path, changes, field):
@@ -83,6 +86,18 @@ def test_malformed_worlds_name_the_file_and_field(tmp_path, changes, field):
     assert str(err.value).startswith(str(path) + ": ")
     assert field in str(err.value)
     assert isinstance(err.value, InputError)  # the CLI maps it to exit status 2
+
+
+def test_a_worlds_sensor_sets_the_planner_grid_size():
+    from twin.closed_loop import planner_spec
+
+    doc = _broken()
+    doc["sensor"] = {"fov_deg": 120, "range_m": 0.8, "sectors": 7, "rings": 9}
+    world = world_from_dict(doc)
+    assert planner_spec(world) == GridSpec(fov_deg=120.0, range_m=0.8, sectors=7, rings=9)
+    assert world_from_dict(world.to_dict()) == world
+    del doc["sensor"]
+    assert planner_spec(world_from_dict(doc)) == GridSpec()
 
 
 def test_bad_json_and_yaml_and_missing_file(tmp_path):
