@@ -43,7 +43,8 @@ def load_actors_once(models: Optional[str], spec: GridSpec, providers: Optional[
     if key not in _ACTORS:
         _ACTORS[key] = load_actors(folder, spec, list(providers) if providers else None)
         log.info("planner smartbsp: models %s (grid fov %g deg / range %g m, %dx%d%s)", models_label(folder),
-                 spec.fov_deg, spec.range_m, spec.sectors, spec.rings, "" if models is not None else ", the shipped models for this sensor")
+                 spec.fov_deg, spec.range_m, spec.sectors, spec.rings,
+                 "" if models is not None else ", the shipped models for this sensor")
     return _ACTORS[key]
 
 
