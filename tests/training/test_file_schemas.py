@@ -147,7 +147,7 @@ def test_a_failed_re_export_leaves_the_old_folder_loadable(tmp_path, monkeypatch
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     load_models(out, GridSpec())
 
-    def broken(actors, folder):
+    def broken(actors, folder, spec):
         raise training.export.ExportError(f"{folder}: onnxruntime differs from torch")
 
     monkeypatch.setattr(training.export, "_quick_parity", broken)
