@@ -190,7 +190,7 @@ def test_merged_graph_that_differs_from_files(folder, models):
     bias.CopyFrom(onnx.numpy_helper.from_array(arr, "conv2.folded_bias"))
     _replace_file(folder, "merged.onnx", model.SerializeToString())
     msg = _error(folder)
-    assert str(folder / "merged.onnx") in msg and "differs from the five actor files" in msg
+    assert str(folder / "merged.onnx") in msg and "differs from the 5 actor files" in msg
 
 
 def test_wrong_grid_geometry(folder):
@@ -217,15 +217,16 @@ def test_shipped_models_for_picks_the_folder_trained_for_the_sensor(models, tmp_
         shipped_models_for(GridSpec(fov_deg=90.0, range_m=2.0), shipped)
     msg = str(err.value)
     assert "fov 90 deg / range 2 m" in msg and "smartbsp train --out DIR --fov-deg 90 --range-m 2" in msg
-    assert all(f"fov {fov:g} deg / range {rng:g} m ({f})" in msg for (fov, rng), f in zip(geometries, folders))
+    assert all(f"fov {fov:g} deg / range {rng:g} m / 5x5 ({f})" in msg for (fov, rng), f in zip(geometries, folders))
 
 
 def test_each_shipped_models_folder_is_the_default_for_its_sensor():
-    expected = {(100.0, 3.0): DEFAULT_MODELS, (120.0, 0.8): REPO / "deploy" / "models_fov120_r80cm",
-                (180.0, 0.8): REPO / "deploy" / "models_fov180_r80cm"}
+    expected = {(100.0, 3.0, 5): DEFAULT_MODELS, (120.0, 0.8, 5): REPO / "deploy" / "models_fov120_r80cm",
+                (180.0, 0.8, 5): REPO / "deploy" / "models_fov180_r80cm",
+                (100.0, 3.0, 7): REPO / "deploy" / "models_7x7"}
     assert sorted(SHIPPED_MODELS) == sorted(expected.values())
-    for (fov, rng), folder in expected.items():
-        spec = GridSpec(fov_deg=fov, range_m=rng)
+    for (fov, rng, size), folder in expected.items():
+        spec = GridSpec(fov_deg=fov, range_m=rng, sectors=size, rings=size)
         assert models_grid(folder) == spec and shipped_models_for(spec) == folder
         assert load_actors(shipped_models_for(spec), spec).folder == folder
     with pytest.raises(ModelsError, match="smartbsp train --out DIR --fov-deg 360 --range-m 12"):
@@ -302,14 +303,14 @@ def test_bench_smoke(models, tmp_path):
     out = tmp_path / "bench.json"
     assert main(["bench", "--models", str(models), "--cycles", "30", "--scans", "10", "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
-    assert [r["name"] for r in doc["results"]] == ["onnxruntime", "exact (625 paths)", "onnxruntime actors only"]
+    assert [r["name"] for r in doc["results"]] == ["onnxruntime 5x5", "exact 5x5 (625 paths)", "onnxruntime actors 5x5"]
     assert all(r["p50_us"] > 0 and r["cycles"] == 30 for r in doc["results"])
     assert sum(doc["results"][0]["sources"].values()) == 30
     # without --models: the shipped models of the sensor, on scenes scaled to its range
     assert main(["bench", "--fov-deg", "120", "--range-m", "0.8", "--cycles", "30", "--scans", "10",
                  "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
-    assert Path(doc["models"]).name == "models_fov120_r80cm"
+    assert [Path(m).name for m in doc["models"]] == ["models_fov120_r80cm"]
     assert doc["results"][0]["sources"].get("direct", 0) < 30  # obstacles within the 0.8 m grid
     near = cmd_bench.make_scans(20, seed=1, scale=0.8 / 3.0)
     np.testing.assert_allclose(near, scans * (0.8 / 3.0))
