@@ -687,18 +687,7 @@ def free_path_exists(world: World, clearance_m: float, resolution_m: float = 0.0
     free = np.empty(len(pts), dtype=bool)
     for i in range(0, len(pts), 4096):  # bounded memory for big worlds
         free[i:i + 4096] = geom.distance(pts[i:i + 4096]) >= clearance_m
-    free = free.reshape(gx.shape)
-
-    def cell(p):
-        return (int(round((p[0] - xmin) / resolution_m)), int(round((p[1] - ymin) / resolution_m)))
-
-    s, g = cell(world.start), cell(world.goal)
-    if not free[s] or not free[g]:
-        return False
-    from scipy import ndimage
-
-    labels, _ = ndimage.label(free, structure=np.ones((3, 3), dtype=int))
-    return bool(labels[s] == labels[g])
+    return _start_and_goal_connected(free.reshape(gx.shape), world, (xmin, ymin), resolution_m)
 
 
 def footprint_path_exists(world: World, clearance_m: float, resolution_m: float = 0.05,
@@ -727,9 +716,15 @@ def footprint_path_exists(world: World, clearance_m: float, resolution_m: float 
             inside = points_in_polygon(sub, o.outline())
         occupied[i0:i1, j0:j1] |= inside.reshape(i1 - i0, j1 - j0)
     free = ndimage.distance_transform_edt(~occupied, sampling=resolution_m) >= clearance_m + resolution_m
+    return _start_and_goal_connected(free, world, (xmin, ymin), resolution_m)
+
+
+def _start_and_goal_connected(free: np.ndarray, world: World, origin, resolution_m: float) -> bool:
+    """Whether the world's start and goal lie in one 8-connected region of free grid cells."""
+    from scipy import ndimage
 
     def cell(p):
-        return (int(round((p[0] - xmin) / resolution_m)), int(round((p[1] - ymin) / resolution_m)))
+        return (int(round((p[0] - origin[0]) / resolution_m)), int(round((p[1] - origin[1]) / resolution_m)))
 
     s, g = cell(world.start), cell(world.goal)
     if not free[s] or not free[g]:
