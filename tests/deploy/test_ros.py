@@ -59,6 +59,9 @@ def ros(tmp_path_factory):
     core = subprocess.Popen(["roscore", "-p", str(port)], env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     saved = {k: os.environ.get(k) for k in ("ROS_MASTER_URI", "ROS_IP", "ROS_HOME", "ROS_LOG_DIR")}
+    # rospy.init_node sets a process-wide socket timeout of 60 s (rospy/impl/masterslave.py); the
+    # loopback-TCP tests after these (serial bridge over socket://) must get the default back
+    default_timeout = socket.getdefaulttimeout()
     try:
         os.environ.update({k: env[k] for k in saved})
         import rosgraph
@@ -86,6 +89,7 @@ def ros(tmp_path_factory):
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+        socket.setdefaulttimeout(default_timeout)
 
 
 class Recorder:

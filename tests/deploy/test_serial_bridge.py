@@ -150,7 +150,7 @@ def test_port_that_disappears_is_reported_retried_and_reconnected(kind, tmp_path
         wait_until(lambda: bridge.counters["open_failures"] >= 2, what="retries")
         link.replug()
         bridge.wait_ready(3.0)
-        assert bridge.counters["disconnects"] == 1 and bridge.counters["reconnects"] == 1
+        assert bridge.counters["disconnects"] == 1 and bridge.counters["reconnects"] == 1, bridge.counters
         n = len(emu.velocity_log)
         time.sleep(0.06)
         after = list(emu.velocity_log)[n - 1:]
