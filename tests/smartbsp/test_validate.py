@@ -2,21 +2,17 @@
 line naming the option, before any work or any file is written; any other failure is one line and
 exit status 1 (the traceback only with --debug)."""
 import argparse
-import logging
 import math
 import os
 import subprocess
 import sys
 
 import pytest
+from cli_testing import errors_of
 
 from smartbsp import validate as v
 from smartbsp.cli import main
 from smartbsp.errors import InputError
-
-
-def errors_of(caplog):
-    return [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR]
 
 
 def assert_one_line_error(caplog, capsys, *fragments):

@@ -2,12 +2,12 @@
 command line: each bad one exits with status 2 in one line naming the file and field; a failed
 re-export leaves the old models folder loadable."""
 import json
-import logging
 import os
 import shutil
 from pathlib import Path
 
 import pytest
+from cli_testing import assert_refused
 
 from deploy.actors import load_actors as load_models
 from smartbsp.cli import main
@@ -16,17 +16,6 @@ from smartbsp.grid import GridSpec
 ROOT = Path(__file__).resolve().parents[2]
 PRETRAINED = ROOT / "training" / "pretrained"
 MODELS = ROOT / "deploy" / "models"
-
-
-def assert_refused(caplog, capsys, argv, *fragments, status=2):
-    assert main([str(a) for a in argv]) == status
-    errors = [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR]
-    assert len(errors) == 1 and "\n" not in errors[0], errors
-    for fragment in fragments:
-        assert fragment in errors[0], errors[0]
-    out = capsys.readouterr()
-    assert "Traceback" not in out.out + out.err + caplog.text
-    return errors[0]
 
 
 @pytest.fixture

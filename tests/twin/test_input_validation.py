@@ -7,27 +7,13 @@ import os
 
 import numpy as np
 import pytest
+from cli_testing import assert_refused, errors_of
 
 from smartbsp.cli import main
 from twin import world as W
 
 SMALL = {"name": "small", "start": [0.0, 0.0, 0.0], "goal": [1.5, 0.0], "goal_tolerance": 0.3, "time_limit": 5.0,
          "obstacles": [{"type": "circle", "center": [5.0, 3.0], "radius": 0.2}]}
-
-
-def errors_of(caplog):
-    return [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR]
-
-
-def assert_refused(caplog, capsys, argv, *fragments, status=2):
-    assert main(argv) == status
-    errors = errors_of(caplog)
-    assert len(errors) == 1 and "\n" not in errors[0], errors
-    for fragment in fragments:
-        assert fragment in errors[0], errors[0]
-    out = capsys.readouterr()
-    assert "Traceback" not in out.out + out.err + caplog.text
-    return errors[0]
 
 
 def with_(**changes):
