@@ -47,12 +47,18 @@ class RecoveryConfig:
 class NavigatorConfig:
     replan_fraction: float = 0.1  # replan once this fraction of the current path has been driven
     goal_tolerance_m: float = 0.5
+    # Inside the tolerance the car keeps closing in, and stops at this fraction of it or where the
+    # distance starts to grow again (its closest approach): the pose is the car's belief, and a car
+    # that stopped on the tolerance's edge by dead reckoning ends outside it as often as inside
+    arrive_fraction: float = 0.5
     planning_origin_m: Tuple[float, float] = (0.0, 0.0)  # the LiDAR's (x, y) in the body frame
     scan_timeout_s: float = 0.5  # no scan for this long: stop (a silent LiDAR must not drive blind)
     steering: str = "ackermann"  # the command's second value: "ackermann" angle or "yaw_rate"
     recovery: RecoveryConfig = RecoveryConfig()
 
     def __post_init__(self):
+        if not 0.0 < self.arrive_fraction <= 1.0:
+            raise ValueError(f"arrive_fraction must be in (0, 1], got {self.arrive_fraction}")
         if not 0.0 < self.replan_fraction <= 1.0:
             raise ValueError(f"replan_fraction must be in (0, 1], got {self.replan_fraction}")
         if self.steering not in ("ackermann", "yaw_rate"):
@@ -74,6 +80,7 @@ class NavCommand:
 # goal: reached; blocked: no free path; safety_stop: a point in the stop zone; scan_timeout: no scan
 # for scan_timeout_s (a silent LiDAR); no_scan_yet: nothing planned yet (before the first scan);
 # recovery_done: backed up, waiting for the next scan to plan from
+ARRIVE_HYSTERESIS_M = 0.01  # growth of the distance to the goal that marks the closest approach
 STOP_REASONS = ("goal", "blocked", "safety_stop", "scan_timeout", "no_scan_yet", "recovery_done")
 
 
@@ -101,6 +108,7 @@ class Navigator:
         self._recovery_attempts = 0
         self.recoveries = 0
         self._last_recovery_xy: Optional[np.ndarray] = None
+        self._closest_inside = math.inf  # the least distance to the goal since entering the tolerance
 
     def planning_pose(self, pose: Sequence[float]) -> Tuple[float, float, float]:
         """World pose of the planning frame (the LiDAR's position, the body's heading)."""
@@ -108,6 +116,17 @@ class Navigator:
 
     def distance_to_goal(self, pose: Sequence[float]) -> float:
         return float(math.hypot(self.goal[0] - pose[0], self.goal[1] - pose[1]))
+
+    def _arrived(self, distance: float) -> bool:
+        tolerance = self.config.goal_tolerance_m
+        if distance > tolerance:
+            self._closest_inside = math.inf
+            return False
+        if distance > self._closest_inside + ARRIVE_HYSTERESIS_M or distance <= self.config.arrive_fraction * tolerance:
+            self._closest_inside = -math.inf  # arrived: it stays so while the car is inside the tolerance
+            return True
+        self._closest_inside = min(self._closest_inside, distance)
+        return False
 
     def _replan_due(self) -> bool:
         if self.plan is None or not self.plan.ok or self.plan.safety_stop:
@@ -137,7 +156,7 @@ class Navigator:
         if self._last_xy is not None:
             self._driven += float(np.hypot(*(xy - self._last_xy)))
         self._last_xy = xy
-        if self.distance_to_goal(pose) <= self.config.goal_tolerance_m:
+        if self._arrived(self.distance_to_goal(pose)):
             return NavCommand(0.0, 0.0, "goal")
         replanned = False
         self._since_scan = 0.0 if scan_points_body is not None else self._since_scan + dt
@@ -153,6 +172,8 @@ class Navigator:
         if self.plan is None:
             return NavCommand(0.0, 0.0, "no_scan_yet")
         if not self.plan.ok or self.plan.safety_stop:
+            if self._closest_inside < math.inf:  # inside the tolerance, and as close as it can get
+                return NavCommand(0.0, 0.0, "goal", replanned, self.plan)
             reason = "blocked" if not self.plan.ok else "safety_stop"
             if replanned and self._start_recovery(pose):
                 return self._recover(pose, replanned)

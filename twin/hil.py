@@ -61,6 +61,7 @@ log = logging.getLogger(__name__)
 BRIDGES = ("serial", "can")
 ODOMETRY_RANGE_M = 32.0  # the serial board sends x and y as int16 millimetres
 CAN_SPEED_LIMIT_MPS = 3.0  # BoardStatus.wheel_speed's range (deploy/jetracer_can.dbc)
+CAN_STATUS_PERIOD_S = 0.02  # BoardStatus's cycle time (deploy/jetracer_can.dbc)
 
 
 class HilError(RuntimeError):
@@ -154,7 +155,7 @@ class TwinHardware:
         self.board_command = (0.0, 0.0)  # the board's effective command, as it last reported it
         self._last_reported: Optional[Tuple[float, float, float]] = None
         self._odom_origin = tuple(world.start)  # the board's odometry frame (a board reset moves it)
-        self._encoder: Optional[Tuple[float, Tuple[float, float, float], float]] = None  # CAN: time, pose, carry
+        self._encoder: Optional[Tuple[Tuple[float, float, float], float]] = None  # CAN: pose, carry
         self.scans_frozen = False  # fault: the twin's scans stop advancing
         self.board_zero_since: Optional[float] = 0.0  # monotonic time the board's command became zero speed
         self._applied_zero_since: Optional[float] = 0.0  # twin time the physics began applying a zero speed
@@ -230,29 +231,28 @@ class TwinHardware:
                            wheel_setpoint_left=set_l, wheel_setpoint_right=set_r)
 
     def can_state(self, command: CanBoardCommand, now: float) -> CanBoardState:
-        """EmulatedCanBoard's callback: (speed, steer) straight to the twin; the twin's wheel speed
-        and steering angle back (the host integrates its own odometry from them).
+        """EmulatedCanBoard's callback, once per status period: (speed, steer) straight to the twin;
+        the twin's wheel speed and steering angle back (the host integrates its own odometry).
 
-        The wheel speed is what the board's encoder measures: the distance the twin's car moved
-        since the previous status frame over the board's own time since then, not the twin's
-        instantaneous speed. On a loaded machine the twin falls behind real time (and gives up the
-        lag, `lost_time_s`); an instantaneous speed integrated over the host's clock would then
-        carry the host's belief ahead of the car by speed x the time lost, and a run that the twin
-        ends short of the goal would read "stuck" (seen in the CAN HIL test: 0.5 m after 5.9 s
-        lost). Distance over time keeps the integral the twin's own path, whatever the lag."""
+        The wheel speed is what the board's encoder counts in one status period: the distance the
+        twin's car moved since the previous frame over the nominal 20 ms, which is the time step the
+        host integrates it over (the frame counter, see CanOdometry). On a loaded machine neither
+        the board's thread nor the host keeps to 20 ms and the twin falls behind real time; the
+        integral stays the twin's own path whatever the timing (before this, dead reckoning timed
+        by the host's clock ran 0.1-0.5 m ahead of the car and a CAN HIL run ended short)."""
         self._set_command(command.speed, command.steer)
         s = self._state
         speed = s.speed
         last = self._encoder
-        if last is not None and now > last[0]:
-            x0, y0, yaw0 = last[1]
+        if last is not None:
+            x0, y0, yaw0 = last[0]
             mid = yaw0 + 0.5 * wrap_angle(s.pose[2] - yaw0)
-            moved = (s.pose[0] - x0) * math.cos(mid) + (s.pose[1] - y0) * math.sin(mid) + last[2]
-            speed = max(-CAN_SPEED_LIMIT_MPS, min(CAN_SPEED_LIMIT_MPS, moved / (now - last[0])))
-            carry = moved - speed * (now - last[0])  # beyond the frame's range: reported in the next ones
+            moved = (s.pose[0] - x0) * math.cos(mid) + (s.pose[1] - y0) * math.sin(mid) + last[1]
+            speed = max(-CAN_SPEED_LIMIT_MPS, min(CAN_SPEED_LIMIT_MPS, moved / CAN_STATUS_PERIOD_S))
+            carry = moved - speed * CAN_STATUS_PERIOD_S  # beyond the frame's range: reported in the next ones
         else:
             carry = 0.0
-        self._encoder = (now, s.pose, carry)
+        self._encoder = (s.pose, carry)
         return CanBoardState(wheel_speed=speed, steer_angle=s.steer)
 
     def lidar_state(self, now: float) -> LidarState:

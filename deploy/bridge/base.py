@@ -265,10 +265,6 @@ class MotorBridge:
         p = self.params
         with self._lock:
             target = self._target
-            if self._stop_requested:
-                self._stop_requested = False
-                self._steer_out = 0.0
-                return 0.0, 0.0, "stop"
             last = self._last_status
             if last is None:
                 # no status yet on this link: hold; it is a timeout once status_timeout_s has passed
@@ -276,6 +272,9 @@ class MotorBridge:
                 silent, overdue = True, now - since > p.status_timeout_s
             else:
                 silent = overdue = now - last > p.status_timeout_s
+            # the board's state first, a stop request second: a drive loop that asks for a stop on
+            # every tick while check() reports the board silent must still see it come back (it
+            # did not, for seconds, when the stop was answered before this bookkeeping)
             if silent:
                 if overdue and not self._timed_out:
                     self._timed_out = True
@@ -285,16 +284,20 @@ class MotorBridge:
                 self._holding = "no_status"
                 self._ready.clear()
                 self._target = None
+            else:
+                if self._timed_out:
+                    log.warning("%s: motor board status is back", self.name)
+                self._timed_out = False
+                if self._holding == "no_status":
+                    # status (back): only a command issued from now on moves the car
+                    self._holding = "watchdog"
+                    self._target = target = None
+                    self._ready.set()
+            if self._stop_requested or silent:
+                reason = "stop" if self._stop_requested else "no_status"
+                self._stop_requested = False
                 self._steer_out = 0.0
-                return 0.0, 0.0, "no_status"
-            if self._timed_out:
-                log.warning("%s: motor board status is back", self.name)
-            self._timed_out = False
-            if self._holding == "no_status":
-                # status (back): only a command issued from now on moves the car
-                self._holding = "watchdog"
-                self._target = target = None
-                self._ready.set()
+                return 0.0, 0.0, reason
             if target is None or now - target[2] > p.host_watchdog_s:
                 if target is not None:
                     self.counters["watchdog_stops"] += 1

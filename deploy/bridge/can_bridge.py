@@ -51,28 +51,41 @@ def bus_options(interface: str, channel: str, bitrate: int) -> dict:
 
 
 class CanOdometry:
-    """Integrates wheel speed and steering angle (bicycle model, midpoint yaw) into a pose."""
+    """Integrates wheel speed and steering angle (bicycle model, midpoint yaw) into a pose.
 
-    def __init__(self, wheelbase_m: float, max_gap_s: float = 0.5):
-        self.wheelbase_m, self.max_gap_s = wheelbase_m, max_gap_s
+    The time step of a BoardStatus frame is the board's, not the host's: its counter steps once
+    per status period (20 ms), so ``counter steps x period`` is the time the frame's speed stands
+    for, also when the host reads frames late or in bursts (a busy Jetson, a descheduled thread)
+    and when frames were lost on the bus. The host's clock only bounds it: a gap longer than
+    ``max_gap_s`` (a silent board, a reboot, a counter that wrapped) is not integrated."""
+
+    def __init__(self, wheelbase_m: float, max_gap_s: float = 0.5, period_s: float = 0.02):
+        self.wheelbase_m, self.max_gap_s, self.period_s = wheelbase_m, max_gap_s, period_s
         self.reset()
 
     def reset(self) -> None:
         self.x = self.y = self.yaw = 0.0
-        self._t = None  # type: Optional[float]
+        self.restart()
 
     def restart(self) -> None:
         """A new link: the next frame starts integrating afresh (the gap is not integrated); the
         pose carries on. Zeroing it would put the car back at its start in its own belief, and it
         would drive the whole way to the goal again (seen in HIL after one slcan write timeout)."""
-        self._t = None
+        self._t = None  # type: Optional[float]
+        self._counter = None  # type: Optional[int]
 
-    def update(self, speed: float, steer: float, t: float) -> Odometry:
+    def update(self, speed: float, steer: float, t: float, counter: Optional[int] = None) -> Odometry:
+        """One BoardStatus frame received at host time `t`; `counter` is its counter (mod 256),
+        None to time the frame by the host's clock."""
         w = speed * math.tan(steer) / self.wheelbase_m
-        dt = 0.0 if self._t is None else t - self._t
-        if not 0.0 <= dt <= self.max_gap_s:
-            dt = 0.0
-        self._t = t
+        dt = 0.0
+        if self._t is not None and 0.0 <= t - self._t <= self.max_gap_s:
+            if counter is None or self._counter is None:
+                dt = t - self._t
+            else:
+                steps = (counter - self._counter) & 0xFF
+                dt = steps * self.period_s if steps * self.period_s <= self.max_gap_s else 0.0
+        self._t, self._counter = t, counter
         mid = self.yaw + 0.5 * w * dt
         self.x += speed * math.cos(mid) * dt
         self.y += speed * math.sin(mid) * dt
@@ -106,7 +119,8 @@ class CanBridge(MotorBridge):
         self._counter = 0
         self._hb_counter = 0
         self._bus = None
-        self._odom = CanOdometry(self.vehicle.wheelbase_m)
+        status_period = self.db.get_message_by_name("BoardStatus").cycle_time or 20
+        self._odom = CanOdometry(self.vehicle.wheelbase_m, period_s=status_period / 1000.0)
         self.board_faults = frozenset()  # type: FrozenSet[str]
         self.board_state = None  # type: Optional[str]
         self.rx_counters = {"status": 0, "heartbeat": 0, "unknown_id": 0, "bad_frame": 0}
@@ -194,4 +208,4 @@ class CanBridge(MotorBridge):
                 log.info("%s: motor controller faults cleared", self.name)
             self.board_faults = faults
         self._on_odometry(self._odom.update(float(values["wheel_speed"]), float(values["steer_angle"]),
-                                            self._clock()))
+                                            self._clock(), int(values["counter"])))

@@ -196,6 +196,24 @@ def test_a_reconnected_can_link_keeps_the_integrated_pose_and_skips_the_gap():
     assert got.x == pytest.approx(0.51)
 
 
+def test_can_odometry_times_frames_by_the_boards_counter_not_by_when_the_host_read_them():
+    """1 s at 0.5 m/s in 50 frames of 20 ms: read in bursts (five frames at once, every 0.1 s),
+    with two frames lost on the bus, the pose is still the 0.5 m driven; by the host's clock
+    it would have been 0.1 m x 10 bursts for the first frame of each burst only."""
+    from deploy.bridge.can_bridge import CanOdometry
+
+    odo = CanOdometry(wheelbase_m=0.17, period_s=0.02)
+    lost = {17, 33}
+    for i in range(51):
+        if i not in lost:
+            odo.update(0.5, 0.0, 0.1 * (i // 5), counter=(i + 250) & 0xFF)  # wraps past 255
+    assert odo.x == pytest.approx(0.5) and odo.y == pytest.approx(0.0)
+    odo.update(0.5, 0.0, 5.0 + 0.02, counter=(50 + 250 + 1) & 0xFF)  # after a silence longer than max_gap_s
+    assert odo.x == pytest.approx(0.5)
+    odo.update(0.5, 0.0, 5.04, counter=(50 + 250 + 1) & 0xFF)  # a repeated counter: no time passed
+    assert odo.x == pytest.approx(0.5)
+
+
 def test_a_board_reset_stops_the_wheels_at_once_and_is_deaf_and_silent_while_it_boots():
     inner = MemoryLink()
     resets = []

@@ -52,6 +52,46 @@ def test_replans_every_tenth_of_the_path_and_reaches_goal():
     assert len(nav.plan_latencies_s) == nav.replans
 
 
+def drive_until_goal(nav, pose, ticks=3000):
+    """(stop pose, least distance to the goal on the way)."""
+    closest = math.inf
+    for _ in range(ticks):
+        closest = min(closest, nav.distance_to_goal(pose))
+        cmd = nav.update(pose, DT, np.empty((0, 2)))
+        if cmd.stop_reason == "goal":
+            return pose, closest
+        pose = step(pose, cmd.speed, cmd.steer)
+    raise AssertionError("never arrived")
+
+
+def test_inside_the_tolerance_the_car_closes_in_to_half_of_it_and_stays_arrived():
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0), config=NavigatorConfig(goal_tolerance_m=0.4))
+    pose, _ = drive_until_goal(nav, (0.0, 0.0, 0.0))
+    # straight at the goal: on through the tolerance's edge (0.4) to half of it
+    assert 0.2 - 0.3 * DT <= nav.distance_to_goal(pose) <= 0.2
+    for wobble in (0.0, 0.005, -0.005):  # a pose that jitters while it stands: still arrived
+        assert nav.update((pose[0] + wobble, pose[1], pose[2]), DT, np.empty((0, 2))).stop_reason == "goal"
+
+
+def test_a_car_that_passes_the_goal_inside_the_tolerance_stops_past_its_closest_approach():
+    """Heading along y = 0.3, the car can come no closer than 0.3 to a goal at (3, 0.3 + 0.3): with
+    a tolerance of 0.4 it stops just past its closest approach, not on the tolerance's edge."""
+    from deploy.navigator import ARRIVE_HYSTERESIS_M
+
+    class Straight:  # a tracker that holds the heading: the car cannot turn in to the goal
+        def reset(self):
+            pass
+
+        def update(self, path, pose, dt):
+            return 0.3, 0.0
+
+    nav = Navigator(Planner(None), Straight(), goal_world=(3.0, 0.6), config=NavigatorConfig(goal_tolerance_m=0.4))
+    pose, closest = drive_until_goal(nav, (0.0, 0.3, 0.0))
+    assert closest == pytest.approx(0.3, abs=0.01)
+    assert closest < nav.distance_to_goal(pose) <= closest + ARRIVE_HYSTERESIS_M + 0.3 * DT
+    assert nav.distance_to_goal(pose) < 0.4 - 0.05
+
+
 def test_scan_and_goal_reach_the_planner_in_the_planning_frame():
     planner = RecordingPlanner()
     nav = Navigator(planner, PurePursuitTracker(), goal_world=(0.0, 5.0),

@@ -121,6 +121,28 @@ def test_silent_board_is_reported_and_the_car_held_until_a_fresh_command(board):
         assert bridge.counters["status_timeouts"] == 1
 
 
+def test_a_board_that_comes_back_is_seen_while_the_caller_asks_for_a_stop_on_every_tick(board):
+    """The drive loop answers a silent board by sending stop() each tick and checking again; the
+    bridge must still notice the status come back (it once answered the stop request first and
+    skipped its own bookkeeping, so a caller that asked faster than the bridge's 20 ms frame period
+    kept the car held for good: seen as HIL's board-reset runs that never drove again)."""
+    with SerialBridge(board.url, params=FAST) as bridge:
+        bridge.wait_ready(3.0)
+        board.silent = True
+        wait_until(lambda: bridge.counters["status_timeouts"] == 1, what="the silence noticed")
+        board.silent = False
+        end = time.monotonic() + 2.0
+        while True:
+            bridge.stop()
+            try:
+                bridge.check()
+                break
+            except BridgeTimeoutError:
+                assert time.monotonic() < end, "the board's status came back but the bridge still reports it silent"
+            time.sleep(0.002)
+        assert bridge.last_sent.reason == "stop"
+
+
 def test_garbage_on_the_line_is_counted_and_status_still_decoded(board):
     with SerialBridge(board.url, params=FAST) as bridge:
         bridge.wait_ready(3.0)

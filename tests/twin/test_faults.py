@@ -50,11 +50,6 @@ CASES = [
 ]
 
 
-# board-side faults whose drive-again part fails when they run after other fault cases in one
-# pytest process (each passes alone); seen in CI checks of this session, cause not found yet
-KNOWN_NO_RECOVERY = ("board-silent", "board-reset", "can-bus-off")
-
-
 def run_fault(fault: str, bridge: str, max_time: float = 12.0, world=CORRIDOR, **config):
     from twin.hil import HilConfig, hil_run
 
@@ -94,10 +89,6 @@ def test_each_fault_ends_in_a_stopped_car_within_its_bound(fault, bridge, expect
         assert f["board_stopped_s"] <= f["wheels_stopped_s"]
         assert f["stop_after_s"] <= bound + MARGIN_S, why
         assert f["detected_s"] is not None and f["detected_s"] >= f["injected_s"]
-        if expect == "stop+drive" and not f["recovered"] and f["kind"] in KNOWN_NO_RECOVERY:
-            # the stop held its bound (asserted above); the drive again after the board came back did not
-            pytest.xfail(f"{f['kind']}: known, open (issue 16): after earlier fault runs in the same process the "
-                         f"car stays stopped once the board is back; alone it drives again. {why}")
         assert f["recovered"] is (expect == "stop+drive"), why
         if expect == "stop+drive":
             assert f["cleared_s"] is not None and f["moving_again_s"] > f["wheels_stopped_s"]
