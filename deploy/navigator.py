@@ -8,13 +8,19 @@ and the tracker follows it. It commands a stop, and says why, whenever the plann
 path, a point lies in the stop zone, or the goal is reached. The car's drive loop and the twin's
 closed loop both call `Navigator.update`, so what the twin validates is what drives the car.
 
+Memory (beyond the paper, on by default): the points of the last `MemoryConfig.max_age_s` seconds
+of scans, kept in the odometry frame, de-duplicated and bounded in count, go to the planner with
+each scan, so an obstacle that left the view (inside the LiDAR's minimum range, behind the car's
+body, occluded) still counts for the stop zone and the collisions; the grid stays the current scan's.
+
 Recovery (beyond the paper, on by default): A2 is fixed straight ahead, so an obstacle close in
 front can leave none of the 625 paths free, and standing still the car would see the same scan
-for ever. After such a stop the navigator backs up slowly, turning the nose toward the goal's side
-(or the freer side of the grid), for a set distance, then plans again; only while the space
-behind the car is clear in the full 360-degree scan, and at most `max_attempts` times in a row
-before it stays stopped. Pass the whole scan, not only the planner's field of view: the planner
-bins only what lies in its grid, the recovery needs what lies behind.
+for ever. After such a stop the navigator makes a three-point turn toward the freer side (the
+planner's committed temporary-target side, else the side with fewer points within 1 m, else the
+goal's): it reverses with the nose swinging that way, then (forward_distance_m > 0) forward at full lock (the
+diffdrive robot turns on the spot), each leg only while the next stretch of its sweep is clear of
+the scan's and the memory's points, at most `max_attempts` times in a row before it stays
+stopped; then it plans again. Pass the whole scan, not only the planner's field of view.
 """
 import math
 import time
@@ -23,7 +29,7 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
-from smartbsp.frames import compose, to_child, to_parent
+from smartbsp.frames import compose, to_child, to_parent, wrap_angle
 from smartbsp.vehicle import JETRACER
 
 from .planner import Plan, Planner
@@ -31,16 +37,70 @@ from .planner import Plan, Planner
 
 @dataclass(frozen=True)
 class RecoveryConfig:
-    """Backing up after a stop with no free path. Body-frame figures default to the JetRacer."""
+    """What to do after a stop with no free path. Body-frame figures default to the JetRacer."""
 
     enabled: bool = True
     speed_mps: float = 0.15
-    distance_m: float = 0.4
-    turn: float = 0.3  # steering angle (rad) for the car, yaw rate (rad/s) for the diffdrive robot
+    distance_m: float = 0.4  # the reverse leg
+    turn: float = 0.5  # reversing: steering angle (rad) for the car, yaw rate (rad/s) for the diffdrive robot
+    # the forward leg of the three-point turn: the car at `forward_steer_rad` for this distance, the
+    # diffdrive robot turning on the spot at `turn` rad/s through `forward_distance_m / 0.2` rad.
+    # Off (0) by default: in the drive test around one post it turned the car away from the goal
+    # for good (docs/planner.md, "Recovery")
+    forward_distance_m: float = 0.0
+    forward_steer_rad: float = JETRACER.max_steer_rad
+    wheelbase_m: float = JETRACER.wheelbase_m
     rear_x_m: float = JETRACER.body_center_x_m - JETRACER.length_m / 2.0  # the car's back, body frame
-    half_width_m: float = JETRACER.width_m / 2.0 + 0.03
-    rear_clearance_m: float = 0.25  # free space needed behind the back to keep reversing
+    front_x_m: float = JETRACER.body_center_x_m + JETRACER.length_m / 2.0  # and its front
+    half_width_m: float = JETRACER.width_m / 2.0 + 0.03  # with the clearance kept from every point
+    look_m: float = 0.15  # each tick, the next this much of the manoeuvre's sweep must be clear
     max_attempts: int = 3  # consecutive recoveries without a free path before staying stopped
+
+
+@dataclass(frozen=True)
+class MemoryConfig:
+    """Points seen in the last seconds, kept in the odometry frame (docs/planner.md, "Memory")."""
+
+    max_age_s: float = 2.0  # 0: no memory
+    max_points: int = 3000
+    cell_m: float = 0.02  # one point per cell this wide, the newest
+    radius_m: float = 3.5  # only points within this of the LiDAR are kept
+
+
+class PointMemory:
+    """Scan points in the odometry (world) frame, bounded in count and age.
+
+    An obstacle that left the LiDAR's view (behind the car's own body, inside the LiDAR's minimum
+    range, or occluded) while the car turned keeps counting for the stop zone, the collisions and
+    the recovery's clearance for `max_age_s`; de-duplicated on a `cell_m` raster (the newest point
+    of a cell wins), at most `max_points` (the newest)."""
+
+    def __init__(self, config: MemoryConfig = MemoryConfig()):
+        self.config = config
+        self.points = np.zeros((0, 2))
+        self.times = np.zeros(0)
+
+    def add(self, points_world: np.ndarray, time_s: float) -> None:
+        c = self.config
+        if c.max_age_s <= 0.0:
+            return
+        new = np.asarray(points_world, dtype=np.float64).reshape(-1, 2)
+        new = new[np.isfinite(new).all(axis=1)]
+        pts = np.concatenate([new, self.points])  # newest first
+        times = np.concatenate([np.full(len(new), float(time_s)), self.times])
+        keep = times >= time_s - c.max_age_s
+        pts, times = pts[keep], times[keep]
+        cells = np.floor(pts / c.cell_m).astype(np.int64)
+        _, first = np.unique(cells[:, 0] * (1 << 32) + cells[:, 1], return_index=True)  # the newest per cell
+        first = np.sort(first)[:c.max_points]
+        self.points, self.times = pts[first], times[first]
+
+    def recent(self, time_s: float, centre, radius: float) -> np.ndarray:
+        """The remembered points younger than `max_age_s` within `radius` of `centre` (world frame)."""
+        fresh = self.times >= time_s - self.config.max_age_s
+        pts = self.points[fresh]
+        d = pts - np.asarray(centre[:2], dtype=np.float64)
+        return pts[(d * d).sum(axis=1) <= radius * radius]
 
 
 @dataclass(frozen=True)
@@ -55,6 +115,7 @@ class NavigatorConfig:
     scan_timeout_s: float = 0.5  # no scan for this long: stop (a silent LiDAR must not drive blind)
     steering: str = "ackermann"  # the command's second value: "ackermann" angle or "yaw_rate"
     recovery: RecoveryConfig = RecoveryConfig()
+    memory: MemoryConfig = MemoryConfig()
 
     def __post_init__(self):
         if not 0.0 < self.arrive_fraction <= 1.0:
@@ -98,16 +159,20 @@ class Navigator:
         self.plan: Optional[Plan] = None
         self.plan_latencies_s = []
         self.replans = 0
+        self.memory = PointMemory(config.memory)
+        self._clock = 0.0
         self._path_length = 0.0
         self._driven = 0.0
         self._last_xy: Optional[np.ndarray] = None
         self._since_scan = 0.0
-        self._scan_body: Optional[np.ndarray] = None
-        self._recovery_left = 0.0  # metres still to back up; 0 when not recovering
-        self._recovery_turn = 0.0
+        self._scan_world: Optional[np.ndarray] = None  # the latest scan's points, odometry frame
+        self._leg = None  # recovery: "reverse" or "forward" while recovering, else None
+        self._leg_left = 0.0  # metres (radians for a turn on the spot) still to go on this leg
+        self._side = 0.0  # recovery: +1 turn the nose left, -1 right
+        self._recovery_turn = 0.0  # the reverse leg's steering angle or yaw rate
         self._recovery_attempts = 0
         self.recoveries = 0
-        self._last_recovery_xy: Optional[np.ndarray] = None
+        self._last_recovery_pose: Optional[Tuple[float, float, float]] = None
         self._closest_inside = math.inf  # the least distance to the goal since entering the tolerance
 
     def planning_pose(self, pose: Sequence[float]) -> Tuple[float, float, float]:
@@ -133,12 +198,18 @@ class Navigator:
             return True
         return self._driven >= self.config.replan_fraction * self._path_length
 
+    def _remembered(self, frame) -> np.ndarray:
+        """The memory's points near the frame (x, y, yaw), in that frame."""
+        near = self.memory.recent(self._clock, frame, self.config.memory.radius_m)
+        return to_child(near, frame)
+
     def _replan(self, scan_points_body: np.ndarray, scan_pose: Sequence[float]) -> Plan:
         frame = self.planning_pose(scan_pose)
         points = to_child(scan_points_body, self._planning_in_body)
         goal = to_child(self.goal[None], frame)[0]
+        remembered = self._remembered(frame)
         t0 = time.perf_counter()
-        plan = self.planner.plan(points, goal)
+        plan = self.planner.plan(points, goal, remembered) if len(remembered) else self.planner.plan(points, goal)
         self.plan_latencies_s.append(time.perf_counter() - t0)
         self.replans += 1
         self.plan = plan
@@ -152,6 +223,7 @@ class Navigator:
                scan_pose: Optional[Sequence[float]] = None) -> NavCommand:
         """One control tick. `scan_points_body`: the latest scan's points in the body frame, taken
         at `scan_pose` (default: `pose`), or None when no new scan arrived since the last tick."""
+        self._clock += dt
         xy = np.asarray(pose[:2], dtype=np.float64)
         if self._last_xy is not None:
             self._driven += float(np.hypot(*(xy - self._last_xy)))
@@ -160,15 +232,21 @@ class Navigator:
             return NavCommand(0.0, 0.0, "goal")
         replanned = False
         self._since_scan = 0.0 if scan_points_body is not None else self._since_scan + dt
-        if scan_points_body is not None:
-            self._scan_body = np.asarray(scan_points_body, dtype=np.float64).reshape(-1, 2)
         if self._since_scan > self.config.scan_timeout_s:
             return NavCommand(0.0, 0.0, "scan_timeout", False, self.plan)
-        if scan_points_body is not None and self._recovery_left <= 0.0 and self._replan_due():
-            self._replan(scan_points_body, pose if scan_pose is None else scan_pose)
+        at = pose if scan_pose is None else scan_pose
+        if scan_points_body is not None and self._leg is None and self._replan_due():
+            self._replan(scan_points_body, at)
             replanned = True
-        if self._recovery_left > 0.0:
-            return self._recover(pose)
+        if scan_points_body is not None:
+            # remembered after planning: the planner gets this scan as the scan, older ones as memory
+            body = np.asarray(scan_points_body, dtype=np.float64).reshape(-1, 2)
+            self._scan_world = to_parent(body[np.isfinite(body).all(axis=1)], at)
+            lidar = self.planning_pose(at)
+            d = self._scan_world - np.asarray(lidar[:2])
+            self.memory.add(self._scan_world[(d * d).sum(axis=1) <= self.config.memory.radius_m ** 2], self._clock)
+        if self._leg is not None:
+            return self._recover(pose, replanned)
         if self.plan is None:
             return NavCommand(0.0, 0.0, "no_scan_yet")
         if not self.plan.ok or self.plan.safety_stop:
@@ -182,44 +260,109 @@ class Navigator:
         speed, steer = self.tracker.update(self.path_world, pose, dt)
         return NavCommand(float(speed), float(steer), None, replanned, self.plan)
 
-    def rear_clear(self) -> bool:
-        """No point of the latest scan in the box behind the car that backing up would sweep."""
+    # -- recovery ------------------------------------------------------------------------------
+
+    def _obstacles_body(self, pose) -> np.ndarray:
+        """The latest scan and the memory's points near the car, in the body frame at `pose`."""
+        near = self.memory.recent(self._clock, pose, 1.0)
+        pts = near if self._scan_world is None else np.concatenate([self._scan_world, near])
+        return to_child(pts, pose)
+
+    def _sweep_clear(self, pose, leg: str, length: float) -> bool:
+        """No obstacle point (scan and memory) within the body's clearance along the next `length`
+        of a recovery leg from `pose`: the reverse arc, the car's forward arc at `forward_steer_rad`,
+        or the diffdrive robot's turn on the spot (`length` in radians)."""
         r = self.config.recovery
-        if self._scan_body is None:
+        pts = self._obstacles_body(pose)
+        if len(pts) == 0:
+            return True
+        steps = np.linspace(0.0, length, max(int(math.ceil(abs(length) / 0.02)), 1) + 1)
+        if leg == "forward" and self.config.steering == "yaw_rate":
+            poses = np.stack([np.zeros_like(steps), np.zeros_like(steps), self._side * steps], axis=1)
+        else:
+            k = self._leg_curvature(leg)
+            s = steps if leg == "forward" else -steps
+            theta = k * s
+            with np.errstate(divide="ignore", invalid="ignore"):
+                x = np.where(abs(k) > 1e-9, np.sin(theta) / k, s)
+                y = np.where(abs(k) > 1e-9, (1.0 - np.cos(theta)) / k, 0.0)
+            poses = np.stack([x, y, theta], axis=1)
+        for px, py, th in poses:
+            c, sn = math.cos(th), math.sin(th)
+            u = (pts[:, 0] - px) * c + (pts[:, 1] - py) * sn
+            v = -(pts[:, 0] - px) * sn + (pts[:, 1] - py) * c
+            if ((u >= r.rear_x_m - 0.03) & (u <= r.front_x_m + 0.03) & (np.abs(v) <= r.half_width_m)).any():
+                return False
+        return True
+
+    def _leg_curvature(self, leg: str) -> float:
+        """Signed path curvature (1/m, + turns left going forward) of a leg's arc for the car."""
+        r = self.config.recovery
+        if self.config.steering == "yaw_rate":
+            return self._recovery_turn / r.speed_mps if leg == "reverse" else 0.0
+        steer = self._recovery_turn if leg == "reverse" else self._side * r.forward_steer_rad
+        return math.tan(steer) / r.wheelbase_m
+
+    def rear_clear(self, pose=(0.0, 0.0, 0.0)) -> bool:
+        """The reverse leg's next `look_m` is clear of the latest scan's and the memory's points."""
+        if self._scan_world is None:
             return False
-        x, y = self._scan_body[:, 0], self._scan_body[:, 1]
-        with np.errstate(invalid="ignore"):
-            behind = (x <= r.rear_x_m) & (x >= r.rear_x_m - r.rear_clearance_m) & (np.abs(y) <= r.half_width_m)
-        return not bool(behind.any())
+        return self._sweep_clear(pose, "reverse", self.config.recovery.look_m)
+
+    def _freer_side(self, pose) -> float:
+        """+1 (left) or -1 (right): the side the planner's temporary target committed to, else the
+        side with fewer obstacle points within 1 m, else the goal's side."""
+        committed = self.planner.committed_side
+        if committed:
+            return float(committed)
+        pts = self._obstacles_body(pose)
+        pts = pts[(np.hypot(pts[:, 0], pts[:, 1]) <= 1.0)]
+        left, right = int((pts[:, 1] > 0).sum()), int((pts[:, 1] < 0).sum())
+        if left != right:
+            return 1.0 if left < right else -1.0
+        goal = to_child(self.goal[None], pose)[0]
+        return 1.0 if goal[1] >= 0 else -1.0
 
     def _start_recovery(self, pose) -> bool:
         r = self.config.recovery
-        if not r.enabled or self._recovery_attempts >= r.max_attempts or not self.rear_clear():
+        if not r.enabled or self._recovery_attempts >= r.max_attempts:
             return False
-        goal = to_child(self.goal[None], pose)[0]
-        bearing = math.atan2(goal[1], goal[0])
-        if abs(bearing) > math.radians(5.0):
-            side = math.copysign(1.0, bearing)
-        else:  # goal straight ahead: turn toward the side of the grid with more free cells
-            free = self.plan.grid.sum(axis=1)
-            half = len(free) // 2  # the centre row of an odd grid counts for neither side
-            side = 1.0 if free[:half].sum() >= free[len(free) - half:].sum() else -1.0
+        self._side = self._freer_side(pose)
         # reversing, a left steering angle turns the nose right: steer against the wanted side
-        self._recovery_turn = -side * r.turn if self.config.steering == "ackermann" else side * r.turn
-        self._recovery_left = r.distance_m
+        self._recovery_turn = -self._side * r.turn if self.config.steering == "ackermann" else self._side * r.turn
+        if not self.rear_clear(pose):
+            return False
+        self._leg, self._leg_left = "reverse", r.distance_m
+        self._last_recovery_pose = None
         self._recovery_attempts += 1
         self.recoveries += 1
         return True
 
     def _recover(self, pose, replanned: bool = False) -> NavCommand:
-        """Back up one tick; when done, or when the space behind fills, plan again from the next scan."""
-        if self._last_recovery_xy is not None:
-            self._recovery_left -= float(np.hypot(*(np.asarray(pose[:2]) - self._last_recovery_xy)))
-        self._last_recovery_xy = np.asarray(pose[:2], dtype=np.float64)
-        if self._recovery_left <= 0.0 or not self.rear_clear():
-            self._recovery_left = 0.0
-            self._last_recovery_xy = None
-            self.plan = None  # replan at the next scan
-            self.tracker.reset()
-            return NavCommand(0.0, 0.0, "recovery_done", replanned)
-        return NavCommand(-self.config.recovery.speed_mps, self._recovery_turn, None, replanned, self.plan, True)
+        """One tick of the three-point turn: reverse with the nose swinging toward the freer side,
+        then forward at full lock toward it (the diffdrive robot: turn on the spot), each leg while
+        its next stretch is clear; then plan again from the next scan."""
+        r = self.config.recovery
+        spin = self.config.steering == "yaw_rate"
+        if self._last_recovery_pose is not None:
+            last = self._last_recovery_pose
+            if self._leg == "forward" and spin:
+                self._leg_left -= abs(wrap_angle(pose[2] - last[2]))
+            else:
+                self._leg_left -= math.hypot(pose[0] - last[0], pose[1] - last[1])
+        self._last_recovery_pose = tuple(pose[:3])
+        if self._leg == "reverse" and (self._leg_left <= 0.0 or not self.rear_clear(pose)):
+            self._leg = "forward"
+            self._leg_left = r.forward_distance_m / 0.2 if spin else r.forward_distance_m
+        if self._leg == "forward":
+            look = r.look_m / 0.2 if spin else r.look_m
+            if self._leg_left <= 0.0 or not self._sweep_clear(pose, "forward", look):
+                self._leg = None
+                self._last_recovery_pose = None
+                self.plan = None  # replan at the next scan
+                self.tracker.reset()
+                return NavCommand(0.0, 0.0, "recovery_done", replanned)
+            if spin:
+                return NavCommand(0.0, self._side * r.turn, None, replanned, self.plan, True)
+            return NavCommand(r.speed_mps, self._side * r.forward_steer_rad, None, replanned, self.plan, True)
+        return NavCommand(-r.speed_mps, self._recovery_turn, None, replanned, self.plan, True)

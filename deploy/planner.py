@@ -7,9 +7,14 @@ point beside the car. Otherwise take the actor whose normalized target is neares
 direction and its argmax path; if that path collides, switch to the fallback target: the actor
 path with the least curvature-plus-collision cost among the five. Beyond the paper: when all five
 collide, fall back to the exact planner, and when even that finds no free path, say so (`ok`
-False: the car stops). Also beyond the paper, the near-field check: points ahead closer than the
-inner radius plus the car's half width are too near for the grid's cells, so a path that passes
-within that clearance of one collides too.
+False: the car stops). Also beyond the paper: the temporary target persists across replans on its
+side of the normalized target until the normalized target's path is free again; collisions are
+judged against the scan's points with the vehicle's body swept along each path (smartbsp.swept),
+the cells being only what the actors see; and paths tighter than the car can turn count as
+colliding. On grids the swept table does not cover (any but the paper's 5 x 5) the cells decide,
+inflated, with the near-field check: points ahead closer than the inner radius plus the car's half
+width are too near for the cells, so a path that passes within that clearance of one collides.
+docs/planner.md gives the rules and their limits.
 
 All actors (one per sector: five on the paper's grid) run in one onnxruntime call per cycle.
 Without actors the planner is the exact planner alone (`--planner exact`). Any grid size works: the
@@ -18,6 +23,7 @@ exact planner is a dynamic programme (smartbsp.spans); paths are named by their 
 Points inside the stop zone (the inner radius, over the vehicle's width plus a margin, ahead of the
 car) raise `safety_stop`: the caller stops the car.
 """
+import logging
 import math
 from dataclasses import dataclass, field
 from typing import Optional
@@ -27,9 +33,18 @@ import numpy as np
 from smartbsp import bspline
 from smartbsp.cost import CostWeights
 from smartbsp.grid import GridSpec, cell_codes, grid_of_counts
-from smartbsp.paths import default_samples, probs_to_choices
+from smartbsp.paths import PathSet, default_samples, probs_to_choices
 from smartbsp.spans import paths_for
+from smartbsp.swept import BodyFootprint, SweptTable, line_blocks, swept_table_for
 from smartbsp.vehicle import JETRACER
+
+# Drivable paths keep this fraction of an Ackermann car's 1 / minimum turning radius: room for the
+# steering rate limit and the tracker's lag
+CURVATURE_MARGIN = 0.9
+# The JetRacer's body for paths planned from its LiDAR (docs/planner.md, "Point-exact collisions")
+JETRACER_BODY = BodyFootprint.of_vehicle(JETRACER, JETRACER.lidar_mount_x_m)
+
+log = logging.getLogger(__name__)
 
 # direct: nothing observed; actor: the nearest actor's path; fallback_target: another actor's path;
 # exact_fallback: all five collided, the exact planner found a free path; exact: the exact planner
@@ -42,14 +57,20 @@ class PlannerConfig:
     spec: GridSpec = GridSpec()
     weights: CostWeights = CostWeights()
     samples: Optional[int] = None  # samples per path; None: smartbsp.paths.default_samples (101 on 5 rings)
-    # A path collides when a sample lies within this many metres of an occupied cell: a car's width
-    # of margin the cells alone do not give (docs/twin.md: 0 collisions in 500 twin runs, against 1)
+    # Point-exact collisions: a path collides when a scan point lies within the body's margin of the
+    # body swept along it (smartbsp.swept; the paper's 5 x 5 grid). None, or another grid: the cells decide
+    body: Optional[BodyFootprint] = JETRACER_BODY
+    # Cell collisions: a path collides when a sample lies within this many metres of an occupied
+    # cell, a car's width of margin the cells alone do not give
     inflation: float = 0.05
     stop_zone_length_m: float = -1.0  # ahead of the LiDAR; < 0 means the grid's inner radius
     stop_zone_half_width_m: float = JETRACER.width_m / 2.0 + 0.03
     exact_fallback: bool = True
-    # Points ahead of the LiDAR closer than the inner radius plus this are too near for the grid's
-    # cells to judge: a path that passes within this distance of one collides (<= 0: off).
+    # Drivable paths: a path whose curvature exceeds this anywhere (1/m; 0: no limit) counts as colliding.
+    # Default: the JetRacer's 1 / minimum turning radius with a 10% margin (docs/planner.md)
+    max_curvature: float = CURVATURE_MARGIN / JETRACER.min_turning_radius_m
+    # Cell collisions only: points ahead of the LiDAR closer than the inner radius plus this are too
+    # near for the grid's cells to judge: a path that passes within this distance of one collides (<= 0: off).
     near_clearance_m: float = JETRACER.width_m / 2.0 + 0.03
 
     @property
@@ -160,25 +181,55 @@ class Planner:
         if actors_spec.shape != spec.shape:
             raise ValueError(f"actors for a {actors_spec.sectors}x{actors_spec.rings} grid cannot plan on the "
                              f"configured {spec.sectors}x{spec.rings} grid")
-        self.paths = paths_for(spec, config.weights, config.path_samples, config.inflation)
+        # point-exact collisions where the swept table covers the grid, else the (inflated) cells
+        swept = config.body is not None and spec.shape == (5, 5)
+        if config.body is not None and not swept:
+            log.info("the %d x %d grid: collisions judged on the cells (point-exact needs the paper's 5 x 5)",
+                     *spec.shape)
+        self.paths = paths_for(spec, config.weights, config.path_samples, 0.0 if swept else config.inflation)
+        self._swept: Optional[SweptTable] = swept_table_for(self.paths, config.body) if swept else None
         self.stats = PlannerStats()
+        self.temporary_target: Optional[int] = None  # Algorithm 1's temporary target while the normalized one is blocked
+        self._side = 0  # its side of the normalized target: -1 lower rows (left), +1 higher rows (right), 0 none
+        self.undrivable = self._undrivable_paths(config)  # [P] paths that count as colliding, or None
         # the direct path: evenly spaced control points on the segment to the goal
         n_control = spec.rings + 1
         self._line_ctrl = np.linspace(0.0, 1.0, n_control)
         self._line_path = bspline.sampling_matrices(config.path_samples, n_control)[1] @ self._line_ctrl
         self._max_reach = float(config.spec.ring_centers[-1])
-        # points ahead closer than this are "near": checked against the paths themselves
-        self._near_radius = config.spec.inner_radius + config.near_clearance_m
-        self._near_table = near_table_for(self.paths, self._near_radius, config.near_clearance_m)
+        # cell collisions: points ahead closer than this are "near", checked against the paths themselves
+        near_on = self._swept is None and config.near_clearance_m > 0
+        self._near_radius = spec.inner_radius + config.near_clearance_m if near_on else -1.0
+        self._near_table = near_table_for(self.paths, self._near_radius, config.near_clearance_m) if near_on else None
         # every point the stop zone or the near-field check can concern lies ahead within this
         self._close_radius = max(self._near_radius, math.hypot(config.stop_length, config.stop_zone_half_width_m))
         # no path is free when a cell that every path crosses (ring 0 straight ahead) is occupied;
         # the exact planner would then return each target's least-cost colliding path
         self._on_every_path = self.paths.on_every_path()
-        free = np.ones((1,) + spec.shape, dtype=np.float32)
-        self._blocked_path = [best.choices[0] for best in self.paths.optimal_all(free, range(spec.sectors))]
+        self._free_grid = np.ones((1,) + spec.shape, dtype=np.float32)
+        self._blocked_path = [best.choices[0] for best in self.paths.optimal_all(self._free_grid, range(spec.sectors))]
         # every point the cycle looks at lies within this (squared, with room for rounding)
-        self._reach2 = (max(config.spec.range_m, self._close_radius) * (1.0 + 1e-6)) ** 2
+        reach = max(spec.range_m, self._close_radius, 0.0 if self._swept is None else self._swept.radius)
+        self._reach2 = (reach * (1.0 + 1e-6)) ** 2
+
+    def _undrivable_paths(self, config: PlannerConfig) -> Optional[np.ndarray]:
+        """[P] the enumerated paths whose curvature exceeds `max_curvature` somewhere; None for no
+        limit, for a geometry too tight for it (some target left without a drivable path: the limit
+        is then off, with a warning) and for grids planned by spans (docs/planner.md)."""
+        if config.max_curvature <= 0.0:
+            return None
+        if not isinstance(self.paths, PathSet):
+            log.info("max_curvature is not applied on the %d x %d grid (its paths are not enumerated)",
+                     *config.spec.shape)
+            return None
+        over = np.abs(self.paths.curvature).max(axis=1) > config.max_curvature
+        reachable = (self.paths.dist_cost[:, ~over] <= 1e-9).any(axis=1)
+        if not reachable.all():
+            log.warning("max_curvature %.2f 1/m: the grid (fov %g deg, range %g m) leaves targets %s without a "
+                        "drivable path; the limit is off for this grid", config.max_curvature, config.spec.fov_deg,
+                        config.spec.range_m, np.flatnonzero(~reachable).tolist())
+            return None
+        return over
 
     def nearest_actor(self, goal_body) -> int:
         """The actor whose normalized target is nearest the goal's direction (clamped to the fov)."""
@@ -209,36 +260,64 @@ class Planner:
         ctrl, path = self.paths.path(choices)
         return Plan(source != "blocked", source, nearest, target, ctrl, path, cost, grid, safety_stop, candidates)
 
-    def plan(self, points_body, goal_body) -> Plan:
-        """Plan one cycle from scan points [N, 2] and the goal (x, y), both in the planning frame."""
-        points = np.asarray(points_body, dtype=np.float64).reshape(-1, 2)
-        cfg = self.config
-        # only points within reach concern the grid, the stop zone and the near field: the cycle's
-        # work is on those few (NaN compares False, so non-finite points drop out here)
+    def _within_reach(self, points):
+        """(points, radii) of the points [N, 2] within the cycle's reach (NaN compares False, so
+        non-finite points drop out here)."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         r2 = (points * points) @ _ONES2
         within = np.nonzero(r2 <= self._reach2)[0]
-        points, r = points[within], np.sqrt(r2[within])
+        return points[within], np.sqrt(r2[within])
+
+    def plan(self, points_body, goal_body, remembered=None) -> Plan:
+        """Plan one cycle from scan points [N, 2] and the goal (x, y), both in the planning frame.
+
+        `remembered` [M, 2], optional: points of earlier scans in the planning frame (the navigator's
+        memory). They count for the stop zone and the collisions, not for the grid: the actors see
+        the current scan."""
+        cfg = self.config
+        # only points within reach concern the grid, the stop zone and the collisions: the cycle's
+        # work is on those
+        points, r = self._within_reach(points_body)
         outside = cfg.spec.outside_code
         counts = np.bincount(cell_codes(r, np.arctan2(points[:, 1], points[:, 0]), cfg.spec), minlength=outside + 1)
         grid = grid_of_counts(counts[:cfg.spec.inner_code], cfg.spec)
         # any point in the field of view within range, the inner radius included, is observed
         observed = bool(counts[:outside].any())
+        if remembered is not None and len(remembered):
+            old, old_r = self._within_reach(remembered)
+            points, r = np.concatenate([points, old]), np.concatenate([r, old_r])
         close = points[r <= self._close_radius]  # few points, usually none
-        safety_stop, near = False, close
+        safety_stop, near = False, close[:0]
         if len(close):
             close = close[close[:, 0] >= 0.0]  # ahead
             safety_stop = bool(((close[:, 0] <= cfg.stop_length)
                                 & (np.abs(close[:, 1]) <= cfg.stop_zone_half_width_m)).any())
-            near_radius = self._near_radius if cfg.near_clearance_m > 0 else -1.0
-            near = close[np.hypot(close[:, 0], close[:, 1]) <= near_radius]
+            near = close[np.hypot(close[:, 0], close[:, 1]) <= self._near_radius]
         plan = None if observed else self._direct(goal_body, grid, safety_stop)
-        if plan is None or self._passes_near(plan.path[None], near)[0]:
+        if plan is None or self._direct_collides(plan, points, near):
             # something in view, or beside the car where the straight line to the goal would sweep
-            plan = self._plan_grid(grid, goal_body, safety_stop, near)
+            plan = self._plan_grid(grid, goal_body, safety_stop, self._unit_hits(points, near))
         self.stats.cycles += 1
         self.stats.safety_stops += int(safety_stop)
         self.stats.by_source[plan.source] += 1
         return plan
+
+    def _direct_collides(self, plan: Plan, points: np.ndarray, near: np.ndarray) -> bool:
+        if self._swept is not None:
+            return bool(line_blocks(plan.path[-1], points, self.config.body).any())
+        return bool(self._passes_near(plan.path[None], near)[0])
+
+    def _unit_hits(self, points: np.ndarray, near: np.ndarray) -> Optional[np.ndarray]:
+        """[units] the paths (units of a SpanPaths) that collide beyond the cells' say, or None:
+        with a swept body, every path the points block (the cells then decide nothing); with cells,
+        the near-field check; either way, the undrivable paths."""
+        if self._swept is not None:
+            hits = self._swept.blocked(points)
+        else:
+            hits = self.near_collisions(near) if len(near) else None
+        if self.undrivable is not None:
+            hits = self.undrivable if hits is None else hits | self.undrivable
+        return hits
 
     def near_collisions(self, near: np.ndarray) -> np.ndarray:
         """[P] whether each path (each unit of a SpanPaths) passes within the clearance of a near point [K, 2].
@@ -259,35 +338,86 @@ class Planner:
         d2 = ((samples[:, :, None, :] - near[None, None, :, :]) ** 2).sum(axis=-1)
         return (d2 <= self.config.near_clearance_m ** 2).any(axis=(1, 2))
 
-    def _plan_grid(self, grid, goal_body, safety_stop, near) -> Plan:
+    @property
+    def committed_side(self) -> int:
+        """The temporary target's side as a turn: +1 left (+y), -1 right, 0 none."""
+        return -self._side  # rows count from the left: a lower row is to the left
+
+    def reset(self) -> None:
+        """Forget the temporary target (a new goal or a new run)."""
+        self.temporary_target = None
+        self._side = 0
+
+    def _plan_grid(self, grid, goal_body, safety_stop, hits) -> Plan:
+        """Algorithm 1 with the paper's persistent temporary target (docs/planner.md): the normalized
+        target's path if free; else the temporary target, kept across replans on its side of the
+        normalized target until the normalized target's path is free again. `hits`: `_unit_hits`."""
         nearest = self.nearest_actor(goal_body)
-        occupied = grid.reshape(-1) < 0.5
-        near_hits = self.near_collisions(near) if len(near) else None  # [P], once per cycle
-        if ((occupied & self._on_every_path).any() or (near_hits is not None and near_hits.all())) and (
+        cells_decide = self._swept is None
+        occupied = grid.reshape(-1) < 0.5 if cells_decide else np.zeros(self.config.spec.cells, dtype=bool)
+        if ((occupied & self._on_every_path).any() or (hits is not None and hits.all())) and (
                 self.actors is None or self.config.exact_fallback):
             # no path can be free: what the exact planner would find, without running it or the actors
+            # (the temporary target stays: the obstacle that blocked the normalized target is still there)
             blocked = self._blocked_path[nearest]
             return self._plan_from("blocked", nearest, nearest, blocked, True, grid, safety_stop)
+        candidates = None
         if self.actors is not None:
             probs = self.actors.probs(grid[None])[0]  # [S actors, S, R]
             choices = probs_to_choices(probs)  # [S actors, R-1]
             collides = (self.paths.footprint_of(choices) & occupied).any(axis=1)
-            if near_hits is not None:
-                collides |= self.paths.unit_hits_of(near_hits, choices)
+            if hits is not None:
+                collides |= self.paths.unit_hits_of(hits, choices)
+            free = ~collides
             candidates = self.paths.points_of(choices)
-            if not collides[nearest]:
+            if free[nearest]:
+                self.reset()
                 return self._plan_from("actor", nearest, nearest, choices[nearest], False, grid, safety_stop,
                                        candidates)
-            if not collides.all():
+            if not self._side and free.any():
+                # the paper's choice of a new temporary target: the least curvature (+ collision) cost
                 w = self.config.weights
-                score = w.curv * self.paths.curv_cost_of(choices) + w.obs * collides
-                k = int(np.argmin(score))
-                return self._plan_from("fallback_target", nearest, k, choices[k], False, grid, safety_stop, candidates)
+                k = int(np.argmin(w.curv * self.paths.curv_cost_of(choices) + w.obs * collides))
+            else:
+                k = self._committed(nearest, free)
+            if k is not None:
+                return self._temporary(k, nearest, "fallback_target", choices[k], grid, safety_stop, candidates)
             if not self.config.exact_fallback:
                 return self._plan_from("blocked", nearest, nearest, choices[nearest], True, grid, safety_stop,
                                        candidates)
-        extra = None if near_hits is None else self.paths.extra_from_hits(near_hits)
-        best = self.paths.optimal(grid[None], nearest, extra)
-        source = "blocked" if best.collides[0] else "exact" if self.actors is None else "exact_fallback"
-        return self._plan_from(source, nearest, nearest, best.choices[0], bool(best.collides[0]), grid, safety_stop,
-                               None if self.actors is None else candidates)
+        # the exact planner toward every target: a target's path is free when a free path ends on it
+        source = "exact" if self.actors is None else "exact_fallback"
+        extra = None if hits is None else self.paths.extra_from_hits(hits)
+        sectors = self.config.spec.sectors
+        best = self.paths.optimal_all(grid[None] if cells_decide else self._free_grid, range(sectors), extra)
+        ends_free = np.array([not b.collides[0] and float(self.paths.dist_cost_of(b.choices[0], t)) <= 1e-9
+                              for t, b in enumerate(best)])
+        if not ends_free[nearest]:
+            if not self._side and ends_free.any():
+                # a new temporary target: the free one nearest the normalized target, the cheaper on a tie
+                k = min(np.flatnonzero(ends_free), key=lambda t: (abs(t - nearest), float(best[t].cost[0])))
+            else:
+                k = self._committed(nearest, ends_free)
+            if k is not None:
+                return self._temporary(k, nearest, source, best[k].choices[0], grid, safety_stop, candidates)
+        # the normalized target's path, or (no free path ends on any target) the free path nearest it
+        self.reset()
+        b = best[nearest]
+        collided = bool(b.collides[0])
+        return self._plan_from("blocked" if collided else source, nearest, nearest, b.choices[0], collided, grid,
+                               safety_stop, candidates)
+
+    def _committed(self, nearest: int, free: np.ndarray) -> Optional[int]:
+        """The temporary target: the free target nearest the normalized one on the committed side,
+        else on the other side (the side flips only when its own is blocked); None if none is free."""
+        sectors = self.config.spec.sectors
+        for side in ([self._side, -self._side] if self._side else [-1, 1]):
+            for k in range(nearest + side, -1 if side < 0 else sectors, side):
+                if free[k]:
+                    return k
+        return None
+
+    def _temporary(self, target, nearest, source, choices, grid, safety_stop, candidates) -> Plan:
+        self.temporary_target = int(target)
+        self._side = 1 if target > nearest else -1
+        return self._plan_from(source, nearest, int(target), choices, False, grid, safety_stop, candidates)

@@ -1,7 +1,7 @@
 """Replay a run log: plan again from every logged cycle's inputs and compare with the logged decision.
 
-A run log (deploy/runlog.py) holds, per planning cycle, the exact float64 points and goal the
-planner got (planning frame) and what it decided, and in its metadata the planner's configuration
+A run log (deploy/runlog.py) holds, per planning cycle, the exact float64 points, remembered points
+and goal the planner got (planning frame) and what it decided, and in its metadata the planner's configuration
 and models. `replay` builds a planner from that configuration, with the logged models, other
 models, or the exact planner, plans every cycle again and compares, cycle by cycle:
 
@@ -173,11 +173,13 @@ def replay(path, models: Optional[str] = None, exact: bool = False, providers=No
         d = m.data
         try:
             points, goal = decode_points(d["points"]), (float(d["goal"][0]), float(d["goal"][1]))
+            remembered = decode_points(d.get("remembered", ""))  # absent in logs of older versions
             logged = _decision(d["source"], d["target_sector"], d["control_points"], d["cost"], d["grid"],
                                d["safety_stop"], d["ok"])
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(f"{contents.path}: /planner/cycle {d.get('cycle')} is malformed ({exc!r})") from None
-        plan = planner.plan(points, goal)
+        # in order, with one planner: its temporary target carries over from cycle to cycle as it did
+        plan = planner.plan(points, goal, remembered) if len(remembered) else planner.plan(points, goal)
         replayed = _decision(plan.source, plan.target_sector, plan.control_points, plan.cost, plan.grid,
                              plan.safety_stop, plan.ok)
         frame = (float(d["frame"]["x"]), float(d["frame"]["y"]), float(d["frame"]["yaw"]))

@@ -53,6 +53,7 @@ PLANNING_CYCLE = fx.object_schema("smartbsp.PlanningCycle", {
     "goal": {"type": "array", "items": fx.NUMBER, "minItems": 2, "maxItems": 2},
     "points": {"type": "string", "contentEncoding": "base64"},
     "point_count": fx.UINT,
+    "remembered": {"type": "string", "contentEncoding": "base64"},  # earlier scans' points (the memory)
     "ok": fx.BOOLEAN,
     "source": fx.STRING,
     "actor": {"type": "integer"},
@@ -114,7 +115,7 @@ def planner_config_from_dict(data: Dict[str, Any]):
             continue  # logged by an older version: the default
         default = f.default if f.default is not dataclasses.MISSING else None
         value = data[f.name]
-        kwargs[f.name] = type(default)(**value) if dataclasses.is_dataclass(default) else value
+        kwargs[f.name] = type(default)(**value) if dataclasses.is_dataclass(default) and value is not None else value
     return PlannerConfig(**kwargs)
 
 
@@ -130,12 +131,13 @@ class _WatchedPlanner:
             raise AttributeError(name)
         return getattr(self._planner, name)
 
-    def plan(self, points_body, goal_body):
+    def plan(self, points_body, goal_body, remembered=None):
         points = np.array(points_body, dtype=np.float64).reshape(-1, 2)  # a copy: what the planner got
         goal = (float(goal_body[0]), float(goal_body[1]))
+        old = np.empty((0, 2)) if remembered is None else np.array(remembered, dtype=np.float64).reshape(-1, 2)
         t0 = time.perf_counter()
-        plan = self._planner.plan(points, goal)
-        self._runlog._pending.append((points, goal, plan, time.perf_counter() - t0))
+        plan = self._planner.plan(points, goal, old) if len(old) else self._planner.plan(points, goal)
+        self._runlog._pending.append((points, goal, old, plan, time.perf_counter() - t0))
         return plan
 
 
@@ -164,7 +166,7 @@ class RunLog:
             self._channels[topic] = self._writer.register_channel(topic, "json", schema_ids[schema["title"]])
         self._vehicle = vehicle
         self._lidar_offset = (float(lidar_offset_m[0]), float(lidar_offset_m[1]))
-        self._pending: List[Tuple[np.ndarray, Tuple[float, float], Any, float]] = []
+        self._pending: List[Tuple[np.ndarray, Tuple[float, float], np.ndarray, Any, float]] = []
         self._planner = None
         self._cycles = 0
         self._goal: Optional[Tuple[float, float]] = None
@@ -212,8 +214,8 @@ class RunLog:
         taken = (x, y, yaw) if scan_pose is None else tuple(float(v) for v in scan_pose[:3])
         if points_body is not None:
             self._write("/scan", now, _cloud(now, np.asarray(points_body, dtype=np.float64).reshape(-1, 2), taken))
-        for points, goal, plan, latency in self._pending:
-            self._cycle(now, nav.planning_pose(taken), points, goal, plan, latency, nav)
+        for points, goal, remembered, plan, latency in self._pending:
+            self._cycle(now, nav.planning_pose(taken), points, goal, remembered, plan, latency, nav)
         self._pending.clear()
         self._write("/cmd", now, {"timestamp": fx.time_of(now), "speed": float(cmd.speed), "steer": float(cmd.steer),
                                   "stop_reason": cmd.stop_reason or "", "replanned": bool(cmd.replanned),
@@ -293,13 +295,14 @@ class RunLog:
             self._transform(now, BASE_LINK, LIDAR, self._lidar_offset[0], self._lidar_offset[1], 0.0)]})
         self._scene_due = False
 
-    def _cycle(self, now, frame, points, goal, plan, latency_s, nav) -> None:
+    def _cycle(self, now, frame, points, goal, remembered, plan, latency_s, nav) -> None:
         planner = self._planner
         candidates = _candidates(planner, plan)
         self._write("/planner/cycle", now, {
             "timestamp": fx.time_of(now), "cycle": self._cycles,
             "frame": {"x": frame[0], "y": frame[1], "yaw": frame[2]},
             "goal": list(goal), "points": encode_points(points), "point_count": len(points),
+            "remembered": encode_points(remembered),
             "ok": bool(plan.ok), "source": plan.source, "actor": int(plan.actor),
             "target_sector": int(plan.target_sector),
             "control_points": np.asarray(plan.control_points, dtype=np.float64).tolist(),

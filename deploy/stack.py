@@ -10,10 +10,11 @@ import os
 from typing import Dict, Optional, Sequence, Tuple
 
 from smartbsp.grid import GridSpec
+from smartbsp.swept import BodyFootprint
 from smartbsp.vehicle import DiffDriveParams, VehicleParams
 
 from .navigator import NavigatorConfig, RecoveryConfig
-from .planner import Planner, PlannerConfig
+from .planner import CURVATURE_MARGIN, Planner, PlannerConfig
 from .tracker import (
     DiffDrivePIDTracker,
     DiffDriveTrackerConfig,
@@ -70,7 +71,15 @@ def build_planner(kind: str, spec: GridSpec, vehicle, models: Optional[str] = No
         actors = load_actors_once(models, spec, providers)
     side = vehicle.width_m / 2.0 + SIDE_MARGIN_M
     return Planner(actors if kind == "smartbsp" else None,
-                   PlannerConfig(spec=spec, inflation=inflation_m, stop_zone_half_width_m=side, near_clearance_m=side))
+                   PlannerConfig(spec=spec, inflation=inflation_m, stop_zone_half_width_m=side, near_clearance_m=side,
+                                 body=BodyFootprint.of_vehicle(vehicle, vehicle.lidar_mount_x_m),
+                                 max_curvature=drivable_curvature(vehicle)))
+
+
+def drivable_curvature(vehicle) -> float:
+    """The planner's curvature limit for a vehicle: an Ackermann car's 1 / minimum turning radius
+    with the margin (deploy.planner.CURVATURE_MARGIN); 0 (none) for a robot that turns on the spot."""
+    return CURVATURE_MARGIN / vehicle.min_turning_radius_m if isinstance(vehicle, VehicleParams) else 0.0
 
 
 def build_tracker(kind: Optional[str], vehicle, speed_mps: Optional[float] = None,
@@ -102,8 +111,12 @@ def navigator_config(vehicle, lidar_xy: Sequence[float], goal_tolerance_m: float
                      replan_fraction: float = NavigatorConfig.replan_fraction) -> NavigatorConfig:
     """The navigator for `vehicle` with its LiDAR at `lidar_xy` in the body frame: planning from the
     LiDAR's position, backing up behind the vehicle's own rear."""
+    car = isinstance(vehicle, VehicleParams)
     recovery = RecoveryConfig(rear_x_m=vehicle.body_center_x_m - vehicle.length_m / 2.0,
-                              half_width_m=vehicle.width_m / 2.0 + SIDE_MARGIN_M)
+                              front_x_m=vehicle.body_center_x_m + vehicle.length_m / 2.0,
+                              half_width_m=vehicle.width_m / 2.0 + SIDE_MARGIN_M,
+                              wheelbase_m=vehicle.wheelbase_m if car else RecoveryConfig.wheelbase_m,
+                              forward_steer_rad=vehicle.max_steer_rad if car else RecoveryConfig.forward_steer_rad)
     return NavigatorConfig(replan_fraction=replan_fraction, goal_tolerance_m=goal_tolerance_m,
                            planning_origin_m=(float(lidar_xy[0]), float(lidar_xy[1])),
                            steering=vehicle.steering, recovery=recovery)

@@ -187,10 +187,15 @@ def cell_codes(r: np.ndarray, theta: np.ndarray, spec: GridSpec) -> np.ndarray:
     Points beyond range, outside the field of view or not finite are OUTSIDE (the published code
     wraps near points into the outer ring; that is not done here).
     """
-    ring_borders, angle_borders, table = _code_tables(spec)
-    ring_slot = np.searchsorted(ring_borders, r, side="right")
-    angle_slot = np.searchsorted(angle_borders, theta, side="left")
-    return table[angle_slot * (spec.rings + 2) + ring_slot]
+    angle_slot, ring_slot = polar_slots(r, theta, spec)
+    return _code_tables(spec)[2][angle_slot * (spec.rings + 2) + ring_slot]
+
+
+def polar_slots(r: np.ndarray, theta: np.ndarray, spec: GridSpec):
+    """(angle slot, radius slot) [N] of points in polar form, each 0..S+1 / 0..R+1 (see
+    `_code_tables`): neighbouring cells differ by one in one slot."""
+    ring_borders, angle_borders, _ = _code_tables(spec)
+    return np.searchsorted(angle_borders, theta, side="left"), np.searchsorted(ring_borders, r, side="right")
 
 
 def cell_of_polar(r: np.ndarray, theta: np.ndarray, spec: GridSpec):

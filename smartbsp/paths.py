@@ -14,7 +14,7 @@ import numpy as np
 
 from . import bspline
 from .cost import CostWeights, discrete_curvature_sum, end_distance, squared_curvature_integral
-from .grid import GridSpec, cell_of_points, cells_within
+from .grid import GridSpec, cell_of_points, cells_within, polar, polar_slots
 
 N_PATHS = 5 ** 4  # 625 on the paper's 5 x 5 grid
 MAX_ENUMERATED = 20000  # paths a PathSet holds at most (8^4 = 4096, 7^5 = 16807; 9^8 is 43 million)
@@ -79,6 +79,60 @@ def footprint(points: np.ndarray, spec: GridSpec, inflation: float = 0.0) -> np.
     return touched.reshape(pts.shape[:-2] + (pts.shape[-2], spec.cells)).any(axis=-2)
 
 
+FOOTPRINT_STEPS = 333  # dense parameter steps per B-spline span before corner crossings are bisected
+_BISECTIONS = 40  # halvings of a parameter step of 3e-3: below 1e-14, the limit of float64
+_FOOTPRINT_CHUNK = 1024  # paths at a time (bounds the dense samples' memory on finer grids)
+
+
+def curve_footprint(control_points: np.ndarray, spec: GridSpec, span: int = None) -> np.ndarray:
+    """[P, S * N] cells the continuous B-spline of each path [P, N + 1, 2] passes through (on span
+    `span` only, u in [span, span + 1], if given), not only its sampled points.
+
+    The curve is sampled densely; where two consecutive samples lie in cells that do not share an
+    edge (a cell corner between them, or a cell skipped), the parameter step is halved until every
+    step joins neighbouring cells, and every sample on the way marks its cell. What this can miss:
+    a dip into a cell and back out between two dense samples (about 4 mm apart on the paper's
+    grid), shallower than that step's sagitta (under 10 micrometres on these paths). The samples
+    of a span are those of the whole path on it, so the spans' footprints add up to the path's."""
+    cp = np.asarray(control_points, dtype=np.float64)
+    if len(cp) > _FOOTPRINT_CHUNK:
+        return np.concatenate([curve_footprint(cp[k:k + _FOOTPRINT_CHUNK], spec, span)
+                               for k in range(0, len(cp), _FOOTPRINT_CHUNK)])
+    knots = bspline.clamped_knots(cp.shape[-2])
+    if span is None:
+        u = np.arange(FOOTPRINT_STEPS * int(knots[-1]) + 1) / FOOTPRINT_STEPS
+    else:
+        u = (FOOTPRINT_STEPS * span + np.arange(FOOTPRINT_STEPS + 1)) / FOOTPRINT_STEPS
+    pts = np.matmul(bspline.basis_matrix(u, knots), cp)  # [P, S, 2] (matmul: einsum is slower here)
+    touched = footprint(pts, spec)
+    a, r = _slots(pts.reshape(-1, 2), spec)
+    a, r = a.reshape(pts.shape[:2]), r.reshape(pts.shape[:2])
+    path, i = np.nonzero(np.abs(np.diff(a, axis=1)) + np.abs(np.diff(r, axis=1)) > 1)
+    u0, u1 = u[i], u[i + 1]
+    s0, s1 = (a[path, i], r[path, i]), (a[path, i + 1], r[path, i + 1])
+    for _ in range(_BISECTIONS):
+        if len(path) == 0:
+            break
+        mid = 0.5 * (u0 + u1)
+        m = np.einsum("kj,kjd->kd", bspline.basis_matrix(mid, knots), cp[path])
+        row, col, inside = cell_of_points(m, spec)
+        touched[path[inside], row * spec.rings + col] = True
+        ma, mr = _slots(m, spec)
+        # keep the halves whose ends are still not neighbours
+        left = np.abs(ma - s0[0]) + np.abs(mr - s0[1]) > 1
+        right = np.abs(s1[0] - ma) + np.abs(s1[1] - mr) > 1
+        path = np.concatenate([path[left], path[right]])
+        u0, u1 = np.concatenate([u0[left], mid[right]]), np.concatenate([mid[left], u1[right]])
+        s0 = (np.concatenate([s0[0][left], ma[right]]), np.concatenate([s0[1][left], mr[right]]))
+        s1 = (np.concatenate([ma[left], s1[0][right]]), np.concatenate([mr[left], s1[1][right]]))
+    return touched
+
+
+def _slots(points: np.ndarray, spec: GridSpec):
+    r, theta = polar(points)
+    return polar_slots(r, theta, spec)
+
+
 @dataclass(frozen=True)
 class PlanChoice:
     """Best paths for a batch of grids: index into the PathSet (-1 from smartbsp.spans), rows [N, N-1],
@@ -116,7 +170,10 @@ class PathSet:
         targets = spec.targets()
         self.dist_cost = np.stack([end_distance(self.points, g) for g in targets])  # [S, P]
         self.free_cost = weights.dist * self.dist_cost + weights.curv * self.curv_cost[None, :]
-        self.footprint = footprint(self.points, spec, inflation)  # [P, S * N]
+        # the cells the continuous curve passes through; inflated, the cells near its samples (an
+        # inflation wider than the samples' spacing covers the curve between them)
+        self.footprint = (footprint(self.points, spec, inflation) if inflation > 0.0
+                          else curve_footprint(self.control_points, spec))  # [P, S * N]
         self._footprint_f = self.footprint.astype(np.float32).T  # [S * N, P]
 
     def collisions(self, grids: np.ndarray) -> np.ndarray:
@@ -151,14 +208,23 @@ class PathSet:
         collides = self.collisions(grids)
         if extra_collisions is not None:
             collides |= extra_collisions
+        return self.best(collides, target)
+
+    def best(self, collides: np.ndarray, target: int) -> PlanChoice:
+        """The least-cost path toward `target` given which paths collide [N, 625] (from the cells,
+        or from the scan's points on the vehicle, smartbsp.swept)."""
+        collides = np.asarray(collides, dtype=bool)
         costs = self.free_cost[target] + self.weights.obs * collides
         index = costs.argmin(axis=1)
         rows = np.arange(costs.shape[0])
         return PlanChoice(index, self.choices[index], costs[rows, index], collides[rows, index])
 
-    def optimal_all(self, grids: np.ndarray, targets) -> list:
-        """`optimal` toward each of `targets`."""
-        return [self.optimal(grids, k) for k in targets]
+    def optimal_all(self, grids: np.ndarray, targets, extra_collisions=None) -> list:
+        """`optimal` toward each of `targets` (the collisions found once)."""
+        collides = self.collisions(grids)
+        if extra_collisions is not None:
+            collides |= extra_collisions
+        return [self.best(collides, k) for k in targets]
 
     # the vehicle runtime's view (shared with smartbsp.spans.SpanPaths): paths named by their rows
     def on_every_path(self) -> np.ndarray:

@@ -15,7 +15,8 @@ least-cost path through free pieces only, and the least-cost path ignoring colli
 (which is grid-independent and computed once). Tests check the result against the enumeration of
 smartbsp.paths on every size small enough to enumerate.
 
-Samples are those of smartbsp.paths (evenly spaced in u, `default_samples`), so the pieces add up
+Samples are those of smartbsp.paths (evenly spaced in u, `default_samples`), and a piece's cells
+are those its span of the continuous curve passes through (`curve_footprint`), so the pieces add up
 to the PathSet's own numbers: the trapezoid rule of the `paper` curvature term is a weighted sum of
 per-sample values, each owned by its span. The `authors` term (a discrete curvature over sample
 triples) couples five control points where a triple straddles two spans; that still fits the
@@ -28,7 +29,8 @@ import numpy as np
 from . import bspline
 from .cost import CostWeights, discrete_curvature_sum
 from .grid import GridSpec
-from .paths import MAX_ENUMERATED, PathSet, PlanChoice, control_points, default_samples, footprint, n_paths
+from .paths import (MAX_ENUMERATED, PathSet, PlanChoice, control_points, curve_footprint, default_samples, footprint,
+                    n_paths)
 
 STATE = 3  # rows the programme carries: a piece depends on at most STATE + 1 consecutive rows
 _CHUNK = 512  # entries whose footprint is computed at once
@@ -105,8 +107,11 @@ class SpanPaths:
             else:
                 curv = discrete_curvature_sum(points)
             own_points = bspline.evaluate(ctrl, b0[own])
-            cells = np.concatenate([footprint(own_points[i:i + _CHUNK], spec, inflation)  # bounded memory
-                                    for i in range(0, len(rows), _CHUNK)])
+            if inflation > 0.0:  # as PathSet.footprint, span by span
+                cells = np.concatenate([footprint(own_points[i:i + _CHUNK], spec, inflation)  # bounded memory
+                                        for i in range(0, len(rows), _CHUNK)])
+            else:
+                cells = curve_footprint(ctrl, spec, span=j)
             self.pieces.append(Piece(lo, hi, curv, cells, own_points))
         # the end of a clamped spline is its last control point: the centre of the chosen outer cell
         ends = spec.targets()

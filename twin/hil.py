@@ -412,13 +412,13 @@ class _RecordingPlanner:
             raise AttributeError(name)
         return getattr(self._planner, name)
 
-    def plan(self, points_body, goal_body):
+    def plan(self, points_body, goal_body, remembered=None):
         x, y, yaw = self._hw.state.pose
         ox, oy = self._origin
         c, s = math.cos(yaw), math.sin(yaw)
         frame = (x + c * ox - s * oy, y + s * ox + c * oy, yaw)
         t0 = time.perf_counter()
-        plan = self._planner.plan(points_body, goal_body)
+        plan = self._planner.plan(points_body, goal_body, remembered)
         self.latencies_s.append(time.perf_counter() - t0)
         self.last_source = plan.source
         if plan.ok:

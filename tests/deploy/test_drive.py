@@ -119,10 +119,10 @@ def test_an_exception_in_the_loop_stops_the_car_first(rig):
     world, board, bridge, scans = rig
 
     class Failing(Planner):
-        def plan(self, points, goal):
+        def plan(self, points, goal, remembered=None):
             if self.stats.cycles >= 2:
                 raise RuntimeError("planner crashed")
-            return super().plan(points, goal)
+            return super().plan(points, goal, remembered)
 
     with pytest.raises(RuntimeError, match="planner crashed"):
         drive(bridge, scans, Failing(None), build_tracker("pid", JETRACER, 0.3), (5.0, 0.0),

@@ -24,9 +24,9 @@ class RecordingPlanner(Planner):
         super().__init__(None)
         self.calls = []
 
-    def plan(self, points_body, goal_body):
+    def plan(self, points_body, goal_body, remembered=None):
         self.calls.append((np.array(points_body), tuple(goal_body)))
-        return super().plan(points_body, goal_body)
+        return super().plan(points_body, goal_body, remembered)
 
 
 def test_replans_every_tenth_of_the_path_and_reaches_goal():
@@ -105,12 +105,11 @@ def test_scan_and_goal_reach_the_planner_in_the_planning_frame():
 
 
 def test_blocked_and_safety_stop_and_silent_lidar():
-    from deploy.navigator import RecoveryConfig
+    from deploy.navigator import MemoryConfig, RecoveryConfig
 
-    spec = GridSpec()
     nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(5.0, 0.0),
-                    config=NavigatorConfig(recovery=RecoveryConfig(enabled=False)))
-    wall = spec.cell_centers()[:, 1]
+                    config=NavigatorConfig(recovery=RecoveryConfig(enabled=False), memory=MemoryConfig(max_age_s=0.0)))
+    wall = blocked_scan()
     cmd = nav.update((0, 0, 0), DT, wall)
     assert (cmd.speed, cmd.steer, cmd.stop_reason) == (0.0, 0.0, "blocked")
     cmd = nav.update((0, 0, 0), DT, np.array([[0.2, 0.0]]))  # replans at once: the last plan was blocked
@@ -135,27 +134,39 @@ def test_no_scan_yet_means_no_motion():
 
 
 def blocked_scan():
-    """Ring 1 blocked across the whole field of view: none of the 625 paths is free."""
-    return GridSpec().cell_centers()[:, 1]
+    """A wall of points on the ring-1 centre arc across the whole field of view: none of the 625
+    paths is free, by the cells or by the points."""
+    spec = GridSpec()
+    angles = np.linspace(-spec.half_fov_rad - 0.3, spec.half_fov_rad + 0.3, 200)
+    return spec.ring_centers[1] * np.stack([np.cos(angles), np.sin(angles)], axis=1)
 
 
 def test_recovery_backs_up_turning_toward_the_goal_then_replans():
-    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0))
+    from deploy.navigator import RecoveryConfig
+
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0),
+                    config=NavigatorConfig(recovery=RecoveryConfig(forward_distance_m=0.3)))
     pose = (0.0, 0.0, 0.0)
     cmd = nav.update(pose, DT, blocked_scan())
     assert cmd.recovering and cmd.speed < 0 and cmd.stop_reason is None
     assert cmd.steer < 0  # reversing with the wheels turned right swings the nose left, toward the goal
-    backed, ticks = 0.0, 0
+    backed, forward, ticks = 0.0, 0.0, 0
     while cmd.recovering:
         new = step(pose, cmd.speed, cmd.steer)
-        backed += math.hypot(new[0] - pose[0], new[1] - pose[1])
+        moved = math.hypot(new[0] - pose[0], new[1] - pose[1])
+        if cmd.speed < 0:
+            assert forward == 0.0  # the reverse leg first
+            backed += moved
+        else:
+            assert cmd.steer == pytest.approx(0.6)  # then forward at full lock, toward the goal's side
+            forward += moved
         pose = new
         world_scan = to_child(to_parent(blocked_scan(), (0, 0, 0)), pose)  # the static wall
         cmd = nav.update(pose, DT, world_scan if ticks % 5 == 0 else None)
         ticks += 1
     assert nav.recoveries == 1 and nav.replans == 1  # no replanning while backing up
-    assert 0.4 <= backed <= 0.4 + 0.15 * DT + 1e-9
-    assert pose[0] < -0.3 and pose[2] > 0.3  # backed up and turned left
+    assert 0.4 <= backed <= 0.4 + 0.15 * DT + 1e-9 and 0.3 <= forward <= 0.3 + 0.15 * DT + 1e-9
+    assert pose[0] < -0.1 and pose[2] > 1.2  # a three-point turn: backed up and turned left
     assert cmd.speed == 0.0 and nav.plan is None  # waits for the next scan to plan again
     cmd = nav.update(pose, DT, to_child(to_parent(blocked_scan(), (0, 0, 0)), pose))
     assert cmd.replanned
@@ -189,3 +200,57 @@ def test_recovery_for_yaw_rate_robot_and_disabled():
     off = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0),
                     config=NavigatorConfig(recovery=RecoveryConfig(enabled=False)))
     assert off.update((0, 0, 0), DT, blocked_scan()).stop_reason == "blocked"
+
+
+def test_memory_keeps_a_point_that_left_the_view_until_its_age():
+    """A point in the stop zone seen once: the next scans do not show it (it is inside the LiDAR's
+    blind spot, or the car turned), the memory keeps it for max_age_s, then drops it."""
+    from deploy.navigator import MemoryConfig, RecoveryConfig
+
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(5.0, 0.0),
+                    config=NavigatorConfig(recovery=RecoveryConfig(enabled=False), memory=MemoryConfig(max_age_s=1.0)))
+    assert nav.update((0, 0, 0), DT, np.array([[0.2, 0.0]])).plan.safety_stop
+    t, stopped = DT, []
+    while t < 1.5:
+        cmd = nav.update((0, 0, 0), DT, np.empty((0, 2)))
+        t += DT
+        stopped.append((t, cmd.plan.safety_stop))
+    held = [s for tt, s in stopped if tt <= 1.0 - 1e-9]
+    after = [s for tt, s in stopped if tt > 1.0 + DT]
+    assert all(held) and after and not any(after)
+
+
+def test_point_memory_is_bounded_in_count_and_age_and_keeps_the_newest():
+    from deploy.navigator import MemoryConfig, PointMemory
+
+    memory = PointMemory(MemoryConfig(max_age_s=1.0, max_points=50, cell_m=0.02))
+    rng = np.random.default_rng(2)
+    memory.add(rng.uniform(-1, 1, (200, 2)), 0.0)
+    assert len(memory.points) == 50 and (memory.times == 0.0).all()
+    newest = rng.uniform(-1, 1, (30, 2))
+    memory.add(newest, 0.5)
+    assert len(memory.points) == 50 and (memory.times == 0.5).sum() == 30  # the newest first
+    memory.add(np.array([[0.001, 0.001], [0.005, 0.005]]), 0.9)  # one 2 cm cell: one point, the newest kept
+    assert ((np.abs(memory.points) < 0.02).all(axis=1)).sum() <= 1 + int((np.abs(newest) < 0.02).all(axis=1).sum())
+    memory.add(np.empty((0, 2)), 1.6)  # the points of t = 0 and 0.5 are older than 1 s
+    assert (memory.times >= 0.6).all() and len(memory.points) >= 1
+    assert len(memory.recent(3.0, (0, 0), 10.0)) == 0  # nothing is younger than 1 s at t = 3
+
+
+def test_recovery_never_reverses_into_a_remembered_point():
+    """A point just behind the car, seen in the first scan only: the blocked car does not back up."""
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0))
+    nav.update((0, 0, 0), DT, np.array([[-0.1, 0.0]]))  # seen behind once (nothing ahead: drives)
+    cmd = nav.update((0, 0, 0), DT, blocked_scan())
+    assert cmd.stop_reason == "blocked" and not cmd.recovering and nav.recoveries == 0
+
+
+def test_recovery_turns_toward_the_planners_committed_side():
+    """The planner committed to the right of a wall (its temporary target): the three-point turn
+    swings the nose right, although the goal lies to the left."""
+    planner = Planner(None)
+    planner._side = 1  # right: a higher row than the normalized target
+    nav = Navigator(planner, PurePursuitTracker(), goal_world=(3.0, 2.0))
+    assert nav._freer_side((0.0, 0.0, 0.0)) == -1.0
+    planner.reset()
+    assert nav._freer_side((0.0, 0.0, 0.0)) == 1.0  # no commitment, no points: the goal's side

@@ -30,27 +30,31 @@ def radial_index(k):
     return int(choice_index(np.array([k] * 4)))
 
 
+CELLS = PlannerConfig(inflation=0.0, body=None, max_curvature=0.0)
+
+
 @pytest.fixture
 def planner():
-    # cell-exact collisions, so each hand-made grid's free paths are the ones counted in its test
-    return Planner(RadialActors(), PlannerConfig(inflation=0.0))
+    # cell-exact collisions (no body: the cells decide), so each hand-made grid's free paths are the
+    # ones counted in its test
+    return Planner(RadialActors(), CELLS)
 
 
 def test_default_inflation_blocks_paths_grazing_an_occupied_cell():
     """A path whose samples stay out of an occupied cell but pass within 0.05 m of it collides by
     default: the margin the cells alone do not give the car."""
-    exact = Planner(None, PlannerConfig(inflation=0.0))
-    inflated = Planner(None)
+    exact = Planner(None, CELLS)
+    inflated = Planner(None, PlannerConfig(body=None))
     assert inflated.config.inflation == 0.05
-    grid = bin_points(CENTRES[2, 0][None])  # the centre of ring 0 straight ahead
+    grid = bin_points(CENTRES[1, 1][None])  # ring 1, left of centre
     free_exact = ~exact.paths.collisions(grid[None])[0]
     free_inflated = ~inflated.paths.collisions(grid[None])[0]
-    assert free_exact.sum() > 0 and free_inflated.sum() == 0 and not (free_inflated & ~free_exact).any()
-    # the free paths of the cell-exact check all pass within 0.05 m of the occupied cell
+    assert free_inflated.sum() < free_exact.sum() and not (free_inflated & ~free_exact).any()
+    # the paths only the cell-exact check calls free all pass within 0.05 m of the occupied cell
     from smartbsp.grid import distance_to_cells
-    for i in np.flatnonzero(free_exact)[:20]:
-        d = distance_to_cells(exact.paths.points[i], SPEC)[:, 2 * 5 + 0]
-        assert 0.0 < d.min() <= 0.05
+    for i in np.flatnonzero(free_exact & ~free_inflated)[:20]:
+        d = distance_to_cells(exact.paths.points[i], SPEC)[:, 1 * 5 + 1]
+        assert 0.0 < d.min() <= 0.05 + 0.01  # samples 3 cm apart: the curve comes nearer than they do
 
 
 def test_nothing_observed_heads_straight_for_goal(planner):
@@ -90,8 +94,8 @@ def test_collision_switches_to_least_curvature_free_actor(planner):
 
 
 def test_all_actors_collide_then_exact_planner(planner):
-    # every radial path is blocked, and only 2 of the 625 paths are free
-    points = CENTRES[[0, 1, 2, 3, 4], [4, 3, 2, 3, 4]]
+    # every radial path is blocked, and 46 of the 625 paths are free
+    points = CENTRES[[0, 1, 2, 3, 4], [4, 4, 2, 4, 4]]
     grid = bin_points(points)
     assert planner.paths.collisions(grid[None])[0, [radial_index(k) for k in range(5)]].all()
     plan = planner.plan(points, (5.0, 0.0))
@@ -110,7 +114,7 @@ def test_no_free_path_stops(planner):
 def test_a_cell_on_every_path_blocks_without_running_the_actors(actors):
     """Ring 0 straight ahead is on all 625 paths: occupied, the plan is what the exact planner finds
     when every path collides, and the actors are not run."""
-    planner = Planner(actors and actors())
+    planner = Planner(actors and actors(), PlannerConfig(body=None))
     assert np.flatnonzero(planner.paths.footprint.all(axis=0)).tolist() == [2 * 5 + 0]
     rng = np.random.default_rng(4)
     for goal in [(5.0, 0.0), (1.0, 2.0), (2.0, -3.0)]:
@@ -165,8 +169,10 @@ def test_a_point_too_close_for_the_grid_rules_out_the_direct_path(planner):
 def test_paths_passing_a_point_too_near_for_the_grid_collide():
     # cell-exact grid collisions: with the default inflation the point's ring-0 cell alone blocks
     # every path, and this test is about the near-field check
-    planner = Planner(None, PlannerConfig(inflation=0.0))
-    near = np.array([[0.6, -0.09]])  # inside the near radius, just right of the straight start
+    planner = Planner(None, CELLS)
+    # inside the near radius, just right of the straight start (outside the ring-0 cell straight
+    # ahead, which every path's continuous curve crosses)
+    near = np.array([[0.55, -0.11]])
     hits = planner.near_collisions(near)
     # brute force over every sample of every path: the raster lookup never misses a pass within the
     # clearance, and flags nothing farther than two raster half-diagonals beyond it
@@ -182,9 +188,94 @@ def test_paths_passing_a_point_too_near_for_the_grid_collide():
     clearance = planner.config.near_clearance_m
     plan = planner.plan(near, (1.0, -2.0))  # the goal is on the point's side
     assert plan.ok and np.linalg.norm(plan.path - near[0], axis=1).min() > clearance
-    off = Planner(None, PlannerConfig(near_clearance_m=0.0, inflation=0.0))
+    off = Planner(None, PlannerConfig(near_clearance_m=0.0, inflation=0.0, body=None, max_curvature=0.0))
     assert np.linalg.norm(off.plan(near, (1.0, -2.0)).path - near[0], axis=1).min() < clearance
     # behind the LiDAR or beyond the near radius: not near, so the unchecked optimum comes back
     for other in ([[-0.3, -0.12]], [[2.0, -2.0]]):
         np.testing.assert_array_equal(planner.plan(np.array(other), (1.0, -2.0)).path,
                                       off.plan(np.array(other), (1.0, -2.0)).path)
+
+
+def test_points_decide_what_is_free_the_cells_what_the_actors_see():
+    """A point 0.2 m beside the straight path, inside the cell it crosses: the cells call that path
+    blocked, the JetRacer's swept body (0.085 m half width + 0.03 m margin) passes it."""
+    point = CENTRES[2, 2][None] + np.array([[0.0, 0.2]])
+    goal = (5.0, 0.0)
+    by_points = Planner(RadialActors()).plan(point, goal)
+    by_cells = Planner(RadialActors(), CELLS).plan(point, goal)
+    assert by_points.source == "actor" and by_points.target_sector == 2
+    assert by_cells.source == "fallback_target"
+    np.testing.assert_array_equal(by_points.grid, by_cells.grid)  # the same grid for the actors
+    # the exact planner: the least-cost path of those the points leave free
+    exact = Planner(None)
+    plan = exact.plan(point, goal)
+    free = ~exact._swept.blocked(point)
+    costs = np.where(free, exact.paths.free_cost[2], np.inf)
+    assert plan.source == "exact" and plan.cost["total"] == pytest.approx(costs.min())
+    # a wall of points across the way: nothing is free, the car stops
+    wall = np.stack([np.full(80, 1.0), np.linspace(-2.0, 2.0, 80)], axis=1)
+    assert Planner(RadialActors()).plan(wall, goal).source == "blocked"
+
+
+def test_the_temporary_target_persists_on_its_side_until_the_normalized_target_is_free():
+    """Algorithm 1: blocked straight ahead, the paper's least-curvature fallback (radial paths 1 and 3,
+    mirror images: whichever rounding favours); blocked there too, a fresh choice swings to the mirror
+    side, the persistent temporary target stays on its side; once the straight path is free, the
+    normalized target again."""
+    planner = Planner(RadialActors(), CELLS)
+    goal = (5.0, 0.0)
+    ahead = CENTRES[2, 3][None]
+    first = planner.plan(ahead, goal)
+    k = first.target_sector
+    assert first.source == "fallback_target" and k in (1, 3) and planner.temporary_target == k
+    side = k - 2
+    there_too = np.concatenate([ahead, CENTRES[k, 3][None]])
+    second = planner.plan(there_too, goal)
+    assert second.source == "fallback_target" and second.target_sector == k + side
+    fresh = Planner(RadialActors(), CELLS).plan(there_too, goal)
+    assert fresh.target_sector == 4 - k  # deciding afresh every cycle: a swing to the other side
+    assert planner.plan(CENTRES[0, 4][None], goal).source == "actor" and planner.temporary_target is None
+    # the side flips only when its own targets are all blocked
+    planner.plan(ahead, goal)
+    k = planner.temporary_target
+    side_blocked = CENTRES[[2, k, k + (k - 2)], [3, 3, 3]]
+    assert planner.plan(side_blocked, goal).target_sector == 4 - k
+
+
+def test_the_exact_planner_commits_to_a_side_too():
+    planner = Planner(None, CELLS)
+    goal = (5.0, 0.0)
+    wall = CENTRES[[1, 2, 3], [4, 4, 4]]  # rows 1-3 of ring 4: only targets 0 and 4 can be reached
+    first = planner.plan(wall, goal)
+    assert first.source == "exact" and first.target_sector == 0 and planner.temporary_target == 0  # a tie: left
+    # the way to target 0 gets dearer (ring 1 row 0 blocked): a fresh choice goes right, the car keeps left
+    dearer = np.concatenate([wall, CENTRES[0, 1][None]])
+    assert Planner(None, CELLS).plan(dearer, goal).target_sector == 4
+    assert planner.plan(dearer, goal).target_sector == 0
+
+
+def test_undrivable_paths_count_as_colliding():
+    from smartbsp.vehicle import JETRACER
+
+    planner = Planner(RadialActors())
+    limit = planner.config.max_curvature
+    assert limit == pytest.approx(0.9 / JETRACER.min_turning_radius_m)
+    over = np.abs(planner.paths.curvature).max(axis=1) > limit
+    np.testing.assert_array_equal(planner.undrivable, over)
+    assert over.sum() == 496  # most of the 625 paths: the car cannot drive a wiggle
+    rng = np.random.default_rng(3)
+    chosen = []
+    for _ in range(30):
+        points = CENTRES.reshape(-1, 2)[rng.random(25) < 0.25] + rng.normal(0.0, 0.1, (1, 2))
+        plan = planner.plan(points, (5.0, rng.uniform(-3, 3)))
+        if plan.ok and plan.source != "direct":
+            chosen.append(np.abs(plan_curvature(planner, plan)).max())
+    assert len(chosen) >= 10 and max(chosen) <= limit
+    # a geometry whose paths are all tighter than the car (the 0.8 m car-test sensors) keeps the limit off
+    tight = Planner(None, PlannerConfig(spec=GridSpec(fov_deg=120, range_m=0.8)))
+    assert tight.undrivable is None
+
+
+def plan_curvature(planner, plan):
+    index = np.flatnonzero((planner.paths.control_points == plan.control_points).all(axis=(1, 2)))[0]
+    return planner.paths.curvature[index]

@@ -47,9 +47,10 @@ class Recorder:
     def __getattr__(self, name):
         return getattr(self.__dict__["planner"], name)
 
-    def plan(self, points, goal):
-        self.inputs.append((np.array(points, dtype=np.float64), (float(goal[0]), float(goal[1]))))
-        return self.planner.plan(points, goal)
+    def plan(self, points, goal, remembered=None):
+        old = np.empty((0, 2)) if remembered is None else np.array(remembered, dtype=np.float64)
+        self.inputs.append((np.array(points, dtype=np.float64), (float(goal[0]), float(goal[1])), old))
+        return self.planner.plan(points, goal, remembered)
 
 
 @pytest.fixture(scope="module")
@@ -171,9 +172,11 @@ def test_the_drive_loops_log_reads_back_with_foxglove_schemas(actors, tmp_path):
     assert counts["/scan"] >= counts["/planner/cycle"] == result.replans
     assert counts["/planner/path"] == counts["/planner/scene"] == result.replans and counts["/status"] >= 1
     # the planner's exact inputs, bit for bit, and its decisions
-    for (points, goal), logged in zip(planner.inputs, cycles):
+    for (points, goal, remembered), logged in zip(planner.inputs, cycles):
         assert np.array_equal(decode_points(logged["points"]), points)
+        assert np.array_equal(decode_points(logged["remembered"]), remembered)
         assert tuple(logged["goal"]) == goal
+    assert any(len(old) for _, _, old in planner.inputs)  # the memory was in use, and logged
     assert [c["cycle"] for c in cycles] == list(range(result.replans))
     assert {c["source"] for c in cycles} <= {"direct", "actor", "fallback_target", "exact_fallback", "blocked"}
     assert any(c["candidates"] for c in cycles)  # the actors ran: their five paths are drawn

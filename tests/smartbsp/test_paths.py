@@ -100,10 +100,13 @@ def test_exact_planner_agrees_with_plain_loop(paths):
     for grid in grids:
         for target in (0, 2, 4):
             oracle = []
+            table = paths.collisions(grid[None])[0]
             for idx, choice in enumerate(paths.choices):
                 dist, collides, _, _ = naive_cost(grid, choice, target, w)
-                oracle.append(w.dist * dist + w.curv * curv[idx] + w.obs * collides)
-                assert collides == paths.collisions(grid[None])[0, idx]
+                # the footprint follows the continuous curve: a superset of the 101 samples' cells
+                # (equal to 20,001 samples', test_footprints_follow_the_continuous_curve)
+                assert table[idx] or not collides
+                oracle.append(w.dist * dist + w.curv * curv[idx] + w.obs * table[idx])
             plan = paths.optimal(grid[None], target)
             # the tables' curvature is within 0.2% of the integral (test_costs_match_oracles)
             assert plan.cost[0] == pytest.approx(min(oracle), rel=2e-3, abs=1e-6)
@@ -152,3 +155,16 @@ def test_inflation_footprint_against_brute_force():
     assert centres.shape == (25, 2)
     with pytest.raises(ValueError):
         PathSet(SPEC, inflation=-1)
+
+
+def test_footprints_follow_the_continuous_curve():
+    """The cells the B-spline passes through, against 20,001 samples per path: the 101 samples miss
+    a cell corner on 182 paths of the paper grid; the footprint from the curve misses none."""
+    from smartbsp import bspline
+    from smartbsp.paths import footprint
+
+    spec = GridSpec()
+    paths = PathSet(spec)
+    oracle = footprint(bspline.sample(paths.control_points, 20001)[0], spec)
+    assert int((footprint(paths.points, spec) != oracle).any(axis=1).sum()) == 182
+    np.testing.assert_array_equal(paths.footprint, oracle)
