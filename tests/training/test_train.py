@@ -95,7 +95,9 @@ def test_load_policy_matches_the_bank(tiny_run):
     bank = ActorBank.from_actors(load_actors(tiny_run)[0])
     with torch.no_grad():
         ref = bank(torch.from_numpy(grids).reshape(-1, 1, 5, 5)).numpy()
-    np.testing.assert_allclose(p, ref, atol=1e-6)
+    # one actor at a time against the grouped convolutions of the bank: the same float32 sums in
+    # another order (seen: 1.25e-6 on a probability of 0.4)
+    np.testing.assert_allclose(p, ref, atol=1e-5)
 
 
 def test_training_lowers_the_mean_cost(tmp_path):

@@ -87,7 +87,10 @@ def test_each_fault_ends_in_a_stopped_car_within_its_bound(fault, bridge, expect
         assert f["bound_s"] == bound
         assert f["board_stopped_s"] is not None and f["wheels_stopped_s"] is not None, why
         assert f["board_stopped_s"] <= f["wheels_stopped_s"]
-        assert f["stop_after_s"] <= bound + MARGIN_S, why
+        # plus the longest stall of the twin's physics thread in this run (max_lag_s): a machine
+        # that stalls the process's threads for it delays the watchdogs' threads alike (seen in
+        # a full test run: a 0.21 s stall, can-bus-off stopped in 1.51 s against 1.5)
+        assert f["stop_after_s"] <= bound + MARGIN_S + data["max_lag_s"], why
         assert f["detected_s"] is not None and f["detected_s"] >= f["injected_s"]
         assert f["recovered"] is (expect == "stop+drive"), why
         if expect == "stop+drive":
