@@ -42,7 +42,7 @@ class RecoveryConfig:
     enabled: bool = True
     speed_mps: float = 0.15
     distance_m: float = 0.4  # the reverse leg
-    turn: float = 0.5  # reversing: steering angle (rad) for the car, yaw rate (rad/s) for the diffdrive robot
+    turn: float = 0.25  # reversing: steering angle (rad) for the car, yaw rate (rad/s) for the diffdrive robot
     # the forward leg of the three-point turn: the car at `forward_steer_rad` for this distance, the
     # diffdrive robot turning on the spot at `turn` rad/s through `forward_distance_m / 0.2` rad.
     # Off (0) by default: in the drive test around one post it turned the car away from the goal
@@ -329,8 +329,15 @@ class Navigator:
             return False
         self._side = self._freer_side(pose)
         # reversing, a left steering angle turns the nose right: steer against the wanted side
-        self._recovery_turn = -self._side * r.turn if self.config.steering == "ackermann" else self._side * r.turn
-        if not self.rear_clear(pose):
+        wanted = -self._side * r.turn if self.config.steering == "ackermann" else self._side * r.turn
+        # the nose toward that side where the space behind allows it, else straight back, else the
+        # other way (BARN world 276: the turning arc met a post behind the car, which then stood
+        # blocked for 90 s with straight back free)
+        for turn in (wanted, 0.0, -wanted):
+            self._recovery_turn = turn
+            if self.rear_clear(pose):
+                break
+        else:
             return False
         self._leg, self._leg_left = "reverse", r.distance_m
         self._last_recovery_pose = None

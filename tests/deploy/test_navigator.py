@@ -180,6 +180,27 @@ def test_no_recovery_when_something_is_behind():
     assert nav.recoveries == 0
 
 
+def test_recovery_backs_up_straight_when_the_turning_arc_behind_is_not_clear():
+    """A post behind the car's right rear corner: the wanted reverse arc (nose left, toward the goal
+    and the freer side, so the back swings right) would reach it within the look-ahead, straight
+    back would not. The car backs up straight rather than stand blocked."""
+    import math
+
+    from deploy.navigator import RecoveryConfig
+
+    r = RecoveryConfig()
+    k = math.tan(-r.turn) / r.wheelbase_m  # the wanted arc: wheels right, reversing
+    th = k * -r.look_m  # the heading after backing up look_m along it
+    x, y = math.sin(th) / k, (1.0 - math.cos(th)) / k
+    # the car's right rear corner, 1 cm inside, at the end of the look-ahead along that arc
+    u, v = r.rear_x_m + 0.01, -(r.half_width_m - 0.01)
+    post = (x + u * math.cos(th) - v * math.sin(th), y + u * math.sin(th) + v * math.cos(th))
+    assert abs(post[1]) > r.half_width_m  # beside the straight sweep
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0))
+    cmd = nav.update((0.0, 0.0, 0.0), DT, np.vstack([blocked_scan(), [post]]))
+    assert cmd.recovering and cmd.speed < 0 and cmd.steer == 0.0 and nav.recoveries == 1
+
+
 def test_recovery_gives_up_after_max_attempts():
     nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0))
     pose = (0.0, 0.0, 0.0)
