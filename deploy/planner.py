@@ -189,7 +189,8 @@ class Planner:
         self.paths = paths_for(spec, config.weights, config.path_samples, 0.0 if swept else config.inflation)
         self._swept: Optional[SweptTable] = swept_table_for(self.paths, config.body) if swept else None
         self.stats = PlannerStats()
-        self.temporary_target: Optional[int] = None  # Algorithm 1's temporary target while the normalized one is blocked
+        # Algorithm 1's temporary target while the normalized one is blocked
+        self.temporary_target: Optional[int] = None
         self._side = 0  # its side of the normalized target: -1 lower rows (left), +1 higher rows (right), 0 none
         self.undrivable = self._undrivable_paths(config)  # [P] paths that count as colliding, or None
         # the direct path: evenly spaced control points on the segment to the goal

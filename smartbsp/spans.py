@@ -29,8 +29,16 @@ import numpy as np
 from . import bspline
 from .cost import CostWeights, discrete_curvature_sum
 from .grid import GridSpec
-from .paths import (MAX_ENUMERATED, PathSet, PlanChoice, control_points, curve_footprint, default_samples, footprint,
-                    n_paths)
+from .paths import (
+    MAX_ENUMERATED,
+    PathSet,
+    PlanChoice,
+    control_points,
+    curve_footprint,
+    default_samples,
+    footprint,
+    n_paths,
+)
 
 STATE = 3  # rows the programme carries: a piece depends on at most STATE + 1 consecutive rows
 _CHUNK = 512  # entries whose footprint is computed at once

@@ -65,7 +65,8 @@ def drive_until_goal(nav, pose, ticks=3000):
 
 
 def test_inside_the_tolerance_the_car_closes_in_to_half_of_it_and_stays_arrived():
-    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0), config=NavigatorConfig(goal_tolerance_m=0.4))
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0),
+                    config=NavigatorConfig(goal_tolerance_m=0.4))
     pose, _ = drive_until_goal(nav, (0.0, 0.0, 0.0))
     # straight at the goal: on through the tolerance's edge (0.4) to half of it
     assert 0.2 - 0.3 * DT <= nav.distance_to_goal(pose) <= 0.2
