@@ -401,10 +401,12 @@ class Planner:
                 k = self._committed(nearest, ends_free)
             if k is not None:
                 return self._temporary(k, nearest, source, best[k].choices[0], grid, safety_stop, candidates)
-        # the normalized target's path, or (no free path ends on any target) the free path nearest it
-        self.reset()
+        # the normalized target's path, or (no free path ends on any target) the free path nearest it;
+        # no free path at all keeps the temporary target (the obstacle that blocked it is still there)
         b = best[nearest]
         collided = bool(b.collides[0])
+        if not collided:
+            self.reset()
         return self._plan_from("blocked" if collided else source, nearest, nearest, b.choices[0], collided, grid,
                                safety_stop, candidates)
 
