@@ -299,7 +299,9 @@ class Navigator:
         """Signed path curvature (1/m, + turns left going forward) of a leg's arc for the car."""
         r = self.config.recovery
         if self.config.steering == "yaw_rate":
-            return self._recovery_turn / r.speed_mps if leg == "reverse" else 0.0
+            # the heading turns at the commanded yaw rate whichever way the robot drives: backing up
+            # (arc length s < 0) at yaw rate w, the heading is w t = -(w / v) s
+            return -self._recovery_turn / r.speed_mps if leg == "reverse" else 0.0
         steer = self._recovery_turn if leg == "reverse" else self._side * r.forward_steer_rad
         return math.tan(steer) / r.wheelbase_m
 

@@ -202,6 +202,28 @@ def test_recovery_backs_up_straight_when_the_turning_arc_behind_is_not_clear():
     assert cmd.recovering and cmd.speed < 0 and cmd.steer == 0.0 and nav.recoveries == 1
 
 
+def test_a_yaw_rate_robots_reverse_arc_is_checked_on_the_side_it_swings_to():
+    """Backing up at yaw rate +w (goal and freer side on the left) the robot's heading grows, so its
+    back swings right: a post behind-right within the look-ahead blocks that arc, and the robot
+    backs up straight. The check once swept the mirror image of the arc, found it clear and backed
+    into the post (BARN's Jackal, nine worlds)."""
+    import math
+
+    from deploy.navigator import RecoveryConfig
+
+    r = RecoveryConfig()
+    w = r.turn
+    th = w * (r.look_m / r.speed_mps)  # the heading after backing up look_m along that arc
+    x, y = -r.speed_mps * math.sin(th) / w, -r.speed_mps * (1.0 - math.cos(th)) / w
+    u, v = r.rear_x_m + 0.01, -(r.half_width_m - 0.01)  # the right rear corner, 1 cm inside
+    post = (x + u * math.cos(th) - v * math.sin(th), y + u * math.sin(th) + v * math.cos(th))
+    assert abs(post[1]) > r.half_width_m  # beside the straight sweep
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0),
+                    config=NavigatorConfig(steering="yaw_rate"))
+    cmd = nav.update((0.0, 0.0, 0.0), DT, np.vstack([blocked_scan(), [post]]))
+    assert cmd.recovering and cmd.speed < 0 and cmd.steer == 0.0
+
+
 def test_recovery_gives_up_after_max_attempts():
     nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0))
     pose = (0.0, 0.0, 0.0)
