@@ -20,7 +20,15 @@ from typing import Any, List, Optional, Sequence, Tuple
 import numpy as np
 
 from smartbsp.errors import InputError
-from twin.hil import HilConfig, HilError, TwinHardware, can_board_emulator, lidar_emulator, serial_board_emulator
+from twin.hil import (
+    HilConfig,
+    HilError,
+    TwinHardware,
+    can_board_emulator,
+    close_devices,
+    lidar_emulator,
+    serial_board_emulator,
+)
 from twin.sim import Twin, TwinConfig
 from twin.world import World
 
@@ -158,18 +166,10 @@ class EmulatorRig:
                 raise HilError(f"{emulator.device_name} failed: {emulator.error!r}")
 
     def close(self) -> None:
-        errors = []
         if self.hardware is not None:
             self.hardware.command_stop()
-        for emulator in reversed(self._emulators):
-            try:
-                emulator.close()
-            except Exception as exc:  # noqa: BLE001 - close them all, then report
-                errors.append(exc)
-        self._emulators = []
-        for bus in self._buses:
-            bus.shutdown()
-        self._buses = []
+        errors = close_devices(self._emulators, self._buses)
+        self._emulators, self._buses = [], []
         if self.hardware is not None:
             self.hardware.stop()  # the twin's car ends commanded to a stop
             self.hardware = None

@@ -698,19 +698,25 @@ class _Emulators:
         return out
 
     def close(self) -> None:
-        errors = []
-        for device in reversed(self.devices):
-            try:
-                device.close()
-            except Exception as exc:  # noqa: BLE001 - close them all, then report
-                errors.append(exc)
-        self.devices = []
-        for bus in self.buses:
-            bus.shutdown()
-        self.buses = []
+        errors = close_devices(self.devices, self.buses)
+        self.devices, self.buses = [], []
         self._dir.cleanup()
         if errors:
             raise HilError(f"HIL emulator failed: {errors[0]}") from errors[0]
+
+
+def close_devices(devices, buses) -> list:
+    """Close the emulated devices (the last opened first), then shut the CAN buses down; every one
+    is closed whatever the others do, and their errors are returned for the caller to report."""
+    errors = []
+    for device in reversed(devices):
+        try:
+            device.close()
+        except Exception as exc:  # noqa: BLE001 - close them all, then report
+            errors.append(exc)
+    for bus in buses:
+        bus.shutdown()
+    return errors
 
 
 # ---------------------------------------------------------------------------------------------
