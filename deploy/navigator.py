@@ -13,14 +13,18 @@ of scans, kept in the odometry frame, de-duplicated and bounded in count, go to 
 each scan, so an obstacle that left the view (inside the LiDAR's minimum range, behind the car's
 body, occluded) still counts for the stop zone and the collisions; the grid stays the current scan's.
 
+Route (beyond the paper, on by default, deploy.route): the planner aims at the point 1.5 m along
+the cheapest route to the goal over the map of everything seen so far, not at the goal itself.
+
 Recovery (beyond the paper, on by default): A2 is fixed straight ahead, so an obstacle close in
 front can leave none of the 625 paths free, and standing still the car would see the same scan
 for ever. After such a stop the navigator makes a three-point turn toward the freer side (the
 planner's committed temporary-target side, else the side with fewer points within 1 m, else the
 goal's): it reverses with the nose swinging that way, then (forward_distance_m > 0) forward at full lock (the
 diffdrive robot turns on the spot), each leg only while the next stretch of its sweep is clear of
-the scan's and the memory's points, at most `max_attempts` times in a row before it stays
-stopped; then it plans again. Pass the whole scan, not only the planner's field of view.
+the scan's and the memory's points and lay in the LiDAR's field of view in a recent scan, at most
+`max_attempts` times in a row before it stays stopped; then it plans again. Pass the whole scan,
+not only the planner's field of view.
 """
 import math
 import time
@@ -33,6 +37,7 @@ from smartbsp.frames import compose, to_child, to_parent, wrap_angle
 from smartbsp.vehicle import JETRACER
 
 from .planner import Plan, Planner
+from .route import RouteConfig, RouteMap
 
 
 @dataclass(frozen=True)
@@ -54,6 +59,9 @@ class RecoveryConfig:
     front_x_m: float = JETRACER.body_center_x_m + JETRACER.length_m / 2.0  # and its front
     half_width_m: float = JETRACER.width_m / 2.0 + 0.03  # with the clearance kept from every point
     look_m: float = 0.15  # each tick, the next this much of the manoeuvre's sweep must be clear
+    # and seen: inside the LiDAR's field of view from some scan of the last `seen_s` seconds (a
+    # sensor with a blind sector behind, the Jackal's 270 deg Hokuyo, backed into posts it never saw)
+    seen_s: float = 10.0
     max_attempts: int = 3  # consecutive recoveries without a free path before staying stopped
 
 
@@ -62,7 +70,7 @@ class MemoryConfig:
     """Points seen in the last seconds, kept in the odometry frame (docs/planner.md, "Memory")."""
 
     max_age_s: float = 2.0  # 0: no memory
-    max_points: int = 3000
+    max_points: int = 6000
     cell_m: float = 0.02  # one point per cell this wide, the newest
     radius_m: float = 3.5  # only points within this of the LiDAR are kept
 
@@ -71,33 +79,40 @@ class PointMemory:
     """Scan points in the odometry (world) frame, bounded in count and age.
 
     An obstacle that left the LiDAR's view (behind the car's own body, inside the LiDAR's minimum
-    range, or occluded) while the car turned keeps counting for the stop zone, the collisions and
-    the recovery's clearance for `max_age_s`; de-duplicated on a `cell_m` raster (the newest point
-    of a cell wins), at most `max_points` (the newest)."""
+    range, or occluded) while the car turned keeps counting for the stop zone and the collisions
+    for `max_age_s`, and for the recovery's clearance for `keep_s` (>= max_age_s); de-duplicated on
+    a `cell_m` raster (the newest point of a cell wins), at most `max_points` (the newest).
+    `complete_since` is the time after which no point was dropped for the count."""
 
-    def __init__(self, config: MemoryConfig = MemoryConfig()):
+    def __init__(self, config: MemoryConfig = MemoryConfig(), keep_s: float = 0.0):
         self.config = config
+        self.keep_s = max(config.max_age_s, keep_s) if config.max_age_s > 0.0 else 0.0
         self.points = np.zeros((0, 2))
         self.times = np.zeros(0)
+        self.complete_since = -math.inf
 
     def add(self, points_world: np.ndarray, time_s: float) -> None:
         c = self.config
-        if c.max_age_s <= 0.0:
+        if self.keep_s <= 0.0:
             return
         new = np.asarray(points_world, dtype=np.float64).reshape(-1, 2)
         new = new[np.isfinite(new).all(axis=1)]
         pts = np.concatenate([new, self.points])  # newest first
         times = np.concatenate([np.full(len(new), float(time_s)), self.times])
-        keep = times >= time_s - c.max_age_s
+        keep = times >= time_s - self.keep_s
         pts, times = pts[keep], times[keep]
         cells = np.floor(pts / c.cell_m).astype(np.int64)
         _, first = np.unique(cells[:, 0] * (1 << 32) + cells[:, 1], return_index=True)  # the newest per cell
-        first = np.sort(first)[:c.max_points]
+        first = np.sort(first)
+        if len(first) > c.max_points:
+            self.complete_since = max(self.complete_since, float(times[first[c.max_points:]].max()))
+            first = first[:c.max_points]
         self.points, self.times = pts[first], times[first]
 
-    def recent(self, time_s: float, centre, radius: float) -> np.ndarray:
-        """The remembered points younger than `max_age_s` within `radius` of `centre` (world frame)."""
-        fresh = self.times >= time_s - self.config.max_age_s
+    def recent(self, time_s: float, centre, radius: float, max_age_s: Optional[float] = None) -> np.ndarray:
+        """The remembered points younger than `max_age_s` (default the config's) within `radius` of
+        `centre` (world frame)."""
+        fresh = self.times >= time_s - (self.config.max_age_s if max_age_s is None else max_age_s)
         pts = self.points[fresh]
         d = pts - np.asarray(centre[:2], dtype=np.float64)
         return pts[(d * d).sum(axis=1) <= radius * radius]
@@ -114,14 +129,20 @@ class NavigatorConfig:
     planning_origin_m: Tuple[float, float] = (0.0, 0.0)  # the LiDAR's (x, y) in the body frame
     scan_timeout_s: float = 0.5  # no scan for this long: stop (a silent LiDAR must not drive blind)
     steering: str = "ackermann"  # the command's second value: "ackermann" angle or "yaw_rate"
+    # the LiDAR's field of view in the body frame (centre, width in rad): what the recovery counts as seen
+    view_yaw_rad: float = 0.0
+    view_fov_rad: float = 2.0 * math.pi
     recovery: RecoveryConfig = RecoveryConfig()
     memory: MemoryConfig = MemoryConfig()
+    route: RouteConfig = RouteConfig()
 
     def __post_init__(self):
         if not 0.0 < self.arrive_fraction <= 1.0:
             raise ValueError(f"arrive_fraction must be in (0, 1], got {self.arrive_fraction}")
         if not 0.0 < self.replan_fraction <= 1.0:
             raise ValueError(f"replan_fraction must be in (0, 1], got {self.replan_fraction}")
+        if not 0.0 < self.view_fov_rad <= 2.0 * math.pi:
+            raise ValueError(f"view_fov_rad must be in (0, 2 pi], got {self.view_fov_rad}")
         if self.steering not in ("ackermann", "yaw_rate"):
             raise ValueError(f"steering must be 'ackermann' or 'yaw_rate', got {self.steering!r}")
 
@@ -141,6 +162,7 @@ class NavCommand:
 # goal: reached; blocked: no free path; safety_stop: a point in the stop zone; scan_timeout: no scan
 # for scan_timeout_s (a silent LiDAR); no_scan_yet: nothing planned yet (before the first scan);
 # recovery_done: backed up, waiting for the next scan to plan from
+ROUTE_SIDE_M = 0.1  # the route's point this far to one side (of 1.5 m ahead) picks the recovery's side
 ARRIVE_HYSTERESIS_M = 0.01  # growth of the distance to the goal that marks the closest approach
 STOP_REASONS = ("goal", "blocked", "safety_stop", "scan_timeout", "no_scan_yet", "recovery_done")
 
@@ -159,7 +181,8 @@ class Navigator:
         self.plan: Optional[Plan] = None
         self.plan_latencies_s = []
         self.replans = 0
-        self.memory = PointMemory(config.memory)
+        self.memory = PointMemory(config.memory, config.recovery.seen_s)
+        self._views = np.zeros((0, 4))  # recent scans: time, LiDAR x, y and heading (odometry frame)
         self._clock = 0.0
         self._path_length = 0.0
         self._driven = 0.0
@@ -174,6 +197,8 @@ class Navigator:
         self.recoveries = 0
         self._last_recovery_pose: Optional[Tuple[float, float, float]] = None
         self._closest_inside = math.inf  # the least distance to the goal since entering the tolerance
+        self.route: Optional[RouteMap] = None  # made at the first pose (deploy.route)
+        self.target: Optional[np.ndarray] = None  # where the latest plan aimed (odometry frame)
 
     def planning_pose(self, pose: Sequence[float]) -> Tuple[float, float, float]:
         """World pose of the planning frame (the LiDAR's position, the body's heading)."""
@@ -206,7 +231,9 @@ class Navigator:
     def _replan(self, scan_points_body: np.ndarray, scan_pose: Sequence[float]) -> Plan:
         frame = self.planning_pose(scan_pose)
         points = to_child(scan_points_body, self._planning_in_body)
-        goal = to_child(self.goal[None], frame)[0]
+        target = self.route.waypoint(frame, self._clock) if self.route is not None else None
+        self.target = self.goal if target is None else target
+        goal = to_child(self.target[None], frame)[0]
         remembered = self._remembered(frame)
         t0 = time.perf_counter()
         plan = self.planner.plan(points, goal, remembered) if len(remembered) else self.planner.plan(points, goal)
@@ -228,6 +255,8 @@ class Navigator:
         if self._last_xy is not None:
             self._driven += float(np.hypot(*(xy - self._last_xy)))
         self._last_xy = xy
+        if self.route is None and self.config.route.enabled:
+            self.route = RouteMap(self.config.route, xy, self.goal)
         if self._arrived(self.distance_to_goal(pose)):
             return NavCommand(0.0, 0.0, "goal")
         replanned = False
@@ -235,16 +264,24 @@ class Navigator:
         if self._since_scan > self.config.scan_timeout_s:
             return NavCommand(0.0, 0.0, "scan_timeout", False, self.plan)
         at = pose if scan_pose is None else scan_pose
+        scan_world = None
+        if scan_points_body is not None:
+            body = np.asarray(scan_points_body, dtype=np.float64).reshape(-1, 2)
+            scan_world = to_parent(body[np.isfinite(body).all(axis=1)], at)
+            lidar = self.planning_pose(at)
+            if self.route is not None:  # the route is searched on a map that has this scan
+                self.route.add(scan_world, lidar)
         if scan_points_body is not None and self._leg is None and self._replan_due():
             self._replan(scan_points_body, at)
             replanned = True
-        if scan_points_body is not None:
+        if scan_world is not None:
             # remembered after planning: the planner gets this scan as the scan, older ones as memory
-            body = np.asarray(scan_points_body, dtype=np.float64).reshape(-1, 2)
-            self._scan_world = to_parent(body[np.isfinite(body).all(axis=1)], at)
-            lidar = self.planning_pose(at)
-            d = self._scan_world - np.asarray(lidar[:2])
-            self.memory.add(self._scan_world[(d * d).sum(axis=1) <= self.config.memory.radius_m ** 2], self._clock)
+            self._scan_world = scan_world
+            d = scan_world - np.asarray(lidar[:2])
+            self.memory.add(scan_world[(d * d).sum(axis=1) <= self.config.memory.radius_m ** 2], self._clock)
+            view = (self._clock, lidar[0], lidar[1], lidar[2] + self.config.view_yaw_rad)
+            self._views = np.concatenate([self._views[self._views[:, 0] >= self._clock - self.config.recovery.seen_s],
+                                          [view]])
         if self._leg is not None:
             return self._recover(pose, replanned)
         if self.plan is None:
@@ -264,18 +301,15 @@ class Navigator:
 
     def _obstacles_body(self, pose) -> np.ndarray:
         """The latest scan and the memory's points near the car, in the body frame at `pose`."""
-        near = self.memory.recent(self._clock, pose, 1.0)
+        near = self.memory.recent(self._clock, pose, 1.0, self.memory.keep_s)
         pts = near if self._scan_world is None else np.concatenate([self._scan_world, near])
         return to_child(pts, pose)
 
     def _sweep_clear(self, pose, leg: str, length: float) -> bool:
-        """No obstacle point (scan and memory) within the body's clearance along the next `length`
-        of a recovery leg from `pose`: the reverse arc, the car's forward arc at `forward_steer_rad`,
-        or the diffdrive robot's turn on the spot (`length` in radians)."""
+        """The next `length` of a recovery leg from `pose` (the reverse arc, the car's forward arc at
+        `forward_steer_rad`, or the diffdrive robot's turn on the spot, `length` in radians) keeps
+        the body's clearance from every obstacle point (scan and memory) and covers only seen ground."""
         r = self.config.recovery
-        pts = self._obstacles_body(pose)
-        if len(pts) == 0:
-            return True
         steps = np.linspace(0.0, length, max(int(math.ceil(abs(length) / 0.02)), 1) + 1)
         if leg == "forward" and self.config.steering == "yaw_rate":
             poses = np.stack([np.zeros_like(steps), np.zeros_like(steps), self._side * steps], axis=1)
@@ -287,13 +321,35 @@ class Navigator:
                 x = np.where(abs(k) > 1e-9, np.sin(theta) / k, s)
                 y = np.where(abs(k) > 1e-9, (1.0 - np.cos(theta)) / k, 0.0)
             poses = np.stack([x, y, theta], axis=1)
+        rear, front, half = r.rear_x_m - 0.03, r.front_x_m + 0.03, r.half_width_m
+        pts = self._obstacles_body(pose)
         for px, py, th in poses:
             c, sn = math.cos(th), math.sin(th)
             u = (pts[:, 0] - px) * c + (pts[:, 1] - py) * sn
             v = -(pts[:, 0] - px) * sn + (pts[:, 1] - py) * c
-            if ((u >= r.rear_x_m - 0.03) & (u <= r.front_x_m + 0.03) & (np.abs(v) <= r.half_width_m)).any():
+            if ((u >= rear) & (u <= front) & (np.abs(v) <= half)).any():
                 return False
-        return True
+        if self.config.view_fov_rad >= 2.0 * math.pi:
+            return True
+        # ground the body moves onto: its outline at every step, outside where it stands now
+        outline = _rectangle_outline(rear, front, half, 0.04)
+        c, sn = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
+        ground = np.stack([poses[:, :1] + c * outline[:, 0] - sn * outline[:, 1],
+                           poses[:, 1:2] + sn * outline[:, 0] + c * outline[:, 1]], axis=-1).reshape(-1, 2)
+        ground = ground[~((ground[:, 0] >= rear) & (ground[:, 0] <= front) & (np.abs(ground[:, 1]) <= half))]
+        return bool(self._seen(to_parent(ground, pose)).all())
+
+    def _seen(self, points_world: np.ndarray) -> np.ndarray:
+        """Which points lay inside the LiDAR's field of view in a scan of the last `seen_s` seconds
+        (one the memory still holds every point of)."""
+        since = max(self._clock - self.config.recovery.seen_s, self.memory.complete_since)
+        views = self._views[self._views[:, 0] > since]
+        if len(views) == 0:
+            return np.zeros(len(points_world), dtype=bool)
+        dx = points_world[:, None, 0] - views[None, :, 1]
+        dy = points_world[:, None, 1] - views[None, :, 2]
+        off = np.abs(wrap_angle(np.arctan2(dy, dx) - views[None, :, 3]))
+        return (off <= 0.5 * self.config.view_fov_rad).any(axis=1)
 
     def _leg_curvature(self, leg: str) -> float:
         """Signed path curvature (1/m, + turns left going forward) of a leg's arc for the car."""
@@ -312,8 +368,13 @@ class Navigator:
         return self._sweep_clear(pose, "reverse", self.config.recovery.look_m)
 
     def _freer_side(self, pose) -> float:
-        """+1 (left) or -1 (right): the side the planner's temporary target committed to, else the
+        """+1 (left) or -1 (right): the side the route's point lies on (deploy.route: it knows which
+        way round is open), else the side the planner's temporary target committed to, else the
         side with fewer obstacle points within 1 m, else the goal's side."""
+        if self.route is not None and self.target is not None and self.target is not self.goal:
+            lateral = to_child(self.target[None], pose)[0][1]
+            if abs(lateral) > ROUTE_SIDE_M:
+                return 1.0 if lateral > 0 else -1.0
         committed = self.planner.committed_side
         if committed:
             return float(committed)
@@ -375,3 +436,12 @@ class Navigator:
                 return NavCommand(0.0, self._side * r.turn, None, replanned, self.plan, True)
             return NavCommand(r.speed_mps, self._side * r.forward_steer_rad, None, replanned, self.plan, True)
         return NavCommand(-r.speed_mps, self._recovery_turn, None, replanned, self.plan, True)
+
+
+def _rectangle_outline(rear: float, front: float, half: float, step: float) -> np.ndarray:
+    """Points at most `step` apart around the rectangle [rear, front] x [-half, half]."""
+    nu = max(int(math.ceil((front - rear) / step)), 1) + 1
+    nv = max(int(math.ceil(2.0 * half / step)), 1) + 1
+    u, v = np.linspace(rear, front, nu), np.linspace(-half, half, nv)
+    return np.concatenate([np.stack([u, np.full(nu, -half)], 1), np.stack([u, np.full(nu, half)], 1),
+                           np.stack([np.full(nv, rear), v], 1), np.stack([np.full(nv, front), v], 1)])

@@ -6,15 +6,18 @@ twin validates is what drives the car. Bad settings raise ValueError (or InputEr
 folder); commands turn them into the CLI's one-line error.
 """
 import logging
+import math
 import os
 from typing import Dict, Optional, Sequence, Tuple
 
 from smartbsp.grid import GridSpec
+from smartbsp.lidar import LidarParams, lidar_for_vehicle
 from smartbsp.swept import BodyFootprint
 from smartbsp.vehicle import DiffDriveParams, VehicleParams
 
 from .navigator import NavigatorConfig, RecoveryConfig
 from .planner import CURVATURE_MARGIN, Planner, PlannerConfig
+from .route import RouteConfig
 from .tracker import (
     DiffDrivePIDTracker,
     DiffDriveTrackerConfig,
@@ -30,6 +33,7 @@ PLANNERS = ("smartbsp", "exact")
 TRACKERS = ("pure_pursuit", "pid")
 DEFAULT_TRACKER = "pure_pursuit"  # the car's; the differential-drive robots steer by the heading PID
 SIDE_MARGIN_M = 0.03  # clearance beside the vehicle for the stop zone, the near-field check and backing up
+ROUTE_MARGIN_M = 0.05  # the route's clearance beyond the half width (the map's cells are 0.1 m)
 
 _ACTORS: Dict[Tuple[str, GridSpec, Tuple[str, ...]], object] = {}
 
@@ -108,9 +112,12 @@ def tracker_name(tracker) -> str:
 
 
 def navigator_config(vehicle, lidar_xy: Sequence[float], goal_tolerance_m: float,
-                     replan_fraction: float = NavigatorConfig.replan_fraction) -> NavigatorConfig:
+                     replan_fraction: float = NavigatorConfig.replan_fraction,
+                     lidar: Optional[LidarParams] = None) -> NavigatorConfig:
     """The navigator for `vehicle` with its LiDAR at `lidar_xy` in the body frame: planning from the
-    LiDAR's position, backing up behind the vehicle's own rear."""
+    LiDAR's position, backing up behind the vehicle's own rear, onto ground inside the field of view
+    of `lidar` (default: the vehicle's own LiDAR model and mount)."""
+    lidar = lidar if lidar is not None else lidar_for_vehicle(vehicle)
     car = isinstance(vehicle, VehicleParams)
     recovery = RecoveryConfig(rear_x_m=vehicle.body_center_x_m - vehicle.length_m / 2.0,
                               front_x_m=vehicle.body_center_x_m + vehicle.length_m / 2.0,
@@ -119,4 +126,6 @@ def navigator_config(vehicle, lidar_xy: Sequence[float], goal_tolerance_m: float
                               forward_steer_rad=vehicle.max_steer_rad if car else RecoveryConfig.forward_steer_rad)
     return NavigatorConfig(replan_fraction=replan_fraction, goal_tolerance_m=goal_tolerance_m,
                            planning_origin_m=(float(lidar_xy[0]), float(lidar_xy[1])),
-                           steering=vehicle.steering, recovery=recovery)
+                           steering=vehicle.steering, view_yaw_rad=lidar.mount_yaw_rad,
+                           view_fov_rad=min(lidar.fov_rad, 2.0 * math.pi), recovery=recovery,
+                           route=RouteConfig(clearance_m=vehicle.width_m / 2.0 + ROUTE_MARGIN_M))

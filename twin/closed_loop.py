@@ -201,7 +201,7 @@ def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Option
                                   world_file, (lidar.mount_x_m, lidar.mount_y_m), lambda: int(round(twin.time_s * 1e9)))
             planner = runlog.watch(planner)
         nav = Navigator(planner, trk, world.goal, navigator_config(
-            params, (lidar.mount_x_m, lidar.mount_y_m), world.goal_tolerance, config.replan_fraction))
+            params, (lidar.mount_x_m, lidar.mount_y_m), world.goal_tolerance, config.replan_fraction, lidar))
         if gui:
             _gui_camera(twin, world)
         try:

@@ -6,6 +6,7 @@ import pytest
 
 from deploy.navigator import Navigator, NavigatorConfig
 from deploy.planner import Planner
+from deploy.route import RouteConfig
 from deploy.tracker import PurePursuitTracker
 from smartbsp.frames import to_child, to_parent
 from smartbsp.grid import GridSpec
@@ -95,8 +96,8 @@ def test_a_car_that_passes_the_goal_inside_the_tolerance_stops_past_its_closest_
 
 def test_scan_and_goal_reach_the_planner_in_the_planning_frame():
     planner = RecordingPlanner()
-    nav = Navigator(planner, PurePursuitTracker(), goal_world=(0.0, 5.0),
-                    config=NavigatorConfig(planning_origin_m=(0.06, 0.0)))
+    nav = Navigator(planner, PurePursuitTracker(), goal_world=(0.0, 5.0),  # the goal itself, not a route's point
+                    config=NavigatorConfig(planning_origin_m=(0.06, 0.0), route=RouteConfig(enabled=False)))
     pose = (1.0, 1.0, math.pi / 2)  # facing +y
     nav.update(pose, DT, np.array([[0.56, 0.0]]))
     points, goal = planner.calls[0]
@@ -294,7 +295,75 @@ def test_recovery_turns_toward_the_planners_committed_side():
     swings the nose right, although the goal lies to the left."""
     planner = Planner(None)
     planner._side = 1  # right: a higher row than the normalized target
-    nav = Navigator(planner, PurePursuitTracker(), goal_world=(3.0, 2.0))
+    nav = Navigator(planner, PurePursuitTracker(), goal_world=(3.0, 2.0),
+                    config=NavigatorConfig(route=RouteConfig(enabled=False)))  # no route to say otherwise
     assert nav._freer_side((0.0, 0.0, 0.0)) == -1.0
     planner.reset()
     assert nav._freer_side((0.0, 0.0, 0.0)) == 1.0  # no commitment, no points: the goal's side
+
+
+def test_a_robot_with_a_blind_sector_backs_only_onto_ground_it_has_seen():
+    """The Jackal's 270 deg Hokuyo cannot see behind it: blocked at the start, with nothing behind
+    ever seen, it does not back up (it backed into posts it never saw, nine BARN worlds); a 360 deg
+    LiDAR with the same scan backs up; after a scan from a pose that looked behind, the 270 deg
+    robot backs up too."""
+    fov = math.radians(270.0)
+    blind = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0),
+                      config=NavigatorConfig(steering="yaw_rate", view_fov_rad=fov))
+    cmd = blind.update((0.0, 0.0, 0.0), DT, blocked_scan())
+    assert cmd.stop_reason == "blocked" and not cmd.recovering and blind.recoveries == 0
+    full = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0),
+                     config=NavigatorConfig(steering="yaw_rate"))
+    assert full.update((0.0, 0.0, 0.0), DT, blocked_scan()).recovering
+    turned = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0),
+                       config=NavigatorConfig(steering="yaw_rate", view_fov_rad=fov))
+    turned.update((0.0, 0.0, math.pi), DT, np.empty((0, 2)))  # facing back: the ground behind is in view
+    turned.update((0.0, 0.0, 0.0), DT, np.empty((0, 2)))
+    assert turned.rear_clear((0.0, 0.0, 0.0)) and not blind.rear_clear((0.0, 0.0, 0.0))
+
+
+def test_the_ground_a_recovery_leg_covers_counts_as_seen_only_inside_the_view_and_the_window():
+    """`_seen` against the field of view written out: a 90 deg view centred on the heading sees
+    points within 45 deg of it and nothing from a scan older than `seen_s`."""
+    from deploy.navigator import RecoveryConfig
+
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0),
+                    config=NavigatorConfig(view_fov_rad=math.pi / 2, recovery=RecoveryConfig(seen_s=1.0)))
+    nav.update((0.0, 0.0, 0.0), DT, np.empty((0, 2)))
+    bearings = np.radians([0.0, 44.0, -44.0, 46.0, -46.0, 180.0])
+    pts = np.stack([np.cos(bearings), np.sin(bearings)], axis=1)
+    np.testing.assert_array_equal(nav._seen(pts), [True, True, True, False, False, False])
+    for _ in range(int(1.0 / DT) + 1):  # no scan for just over a second
+        nav.update((0.0, 0.0, 0.0), DT, None)
+    assert not nav._seen(pts).any()
+
+
+def test_the_planner_aims_at_the_route_around_a_wall_not_at_the_goal_behind_it():
+    """A wall across the way with its end to the right: the goal lies straight ahead behind it, the
+    route goes round the end, and the planner's target is the route's point 1.5 m along it."""
+    planner = RecordingPlanner()
+    nav = Navigator(planner, PurePursuitTracker(), goal_world=(6.0, 0.0))
+    wall = np.stack([np.full(61, 2.0), np.linspace(-1.0, 5.0, 61)], axis=1)  # x = 2, y from -1 to 5
+    nav.update((0.0, 0.0, 0.0), DT, wall)
+    _, goal = planner.calls[0]
+    # 1.5 m along a route of cell-to-cell steps: a little nearer as the crow flies
+    assert 1.2 <= math.hypot(*goal) <= 1.5 + 1e-9 and goal[1] < -0.5  # toward the wall's end
+    planner_off = RecordingPlanner()
+    off = Navigator(planner_off, PurePursuitTracker(), goal_world=(6.0, 0.0),
+                    config=NavigatorConfig(route=RouteConfig(enabled=False)))
+    off.update((0.0, 0.0, 0.0), DT, wall)
+    assert planner_off.calls[0][1] == pytest.approx((6.0, 0.0))
+
+
+def test_recovery_turns_toward_the_side_the_route_goes():
+    """Blocked by a wall whose open end is to the right while the goal lies to the left and a post
+    behind on the right puts more points on that side: the route goes round the right end, and the
+    recovery swings the nose right, against both the goal's side and the points' rule."""
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 1.0))
+    wall = np.stack([np.full(141, 0.3), np.linspace(-0.95, 6.0, 141)], axis=1)  # x = 0.3: blocks every path
+    post = (-0.6, -0.7) + 0.05 * np.stack([np.cos(np.arange(40)), np.sin(np.arange(40))], axis=1)
+    cmd = nav.update((0.0, 0.0, 0.0), DT, np.vstack([wall, post]))
+    pts = nav._obstacles_body((0.0, 0.0, 0.0))
+    near = pts[np.hypot(pts[:, 0], pts[:, 1]) <= 1.0]
+    assert (near[:, 1] < 0).sum() > (near[:, 1] > 0).sum()  # the points' rule alone would pick the left
+    assert nav.target[1] < -0.1 and cmd.recovering and nav._side == -1.0

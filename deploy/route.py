@@ -1,0 +1,190 @@
+"""A route to the goal over the map of what the LiDAR has seen: where the local planner aims.
+
+Beyond the paper. The paper's planner aims every cycle at the goal's direction; in clutter that
+leads into pockets (BARN: the goal is straight ahead behind a field of posts), and after backing up
+the car may face away with nothing to tell it which way round is open. The navigator therefore
+keeps a coarse occupancy grid in the odometry frame (`RouteConfig.cell_m`, every scan point within
+`max_range_m` marks its cell, nothing is ever cleared: the worlds are static), and every
+`period_s` it searches the cheapest 8-connected route from the car to the goal (A*, unknown cells
+free). Cells within the vehicle's half width (plus margin) of a marked cell cost `blocked_cost`
+per step rather than being forbidden, so that a route exists even when the car stands close to an
+obstacle; marked cells are forbidden; a band `soft_m` beyond costs `soft_cost`, which keeps the
+route in the middle of gaps. The planner is then given the point `lookahead_m` along the route
+instead of the goal. The goal itself still decides arrival. docs/planner.md, "Route", has the
+rule and its limits (odometry drift smears the map; a moved obstacle stays marked).
+"""
+import heapq
+import math
+from dataclasses import dataclass
+from typing import List, Optional, Sequence, Tuple
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RouteConfig:
+    enabled: bool = True
+    cell_m: float = 0.1
+    margin_m: float = 4.0  # the map covers the start and the goal with this much around them
+    max_cells: int = 60_000  # bound on the map and the search (a far goal gets coarser cells)
+    max_range_m: float = 6.0  # scan points farther from the LiDAR are not mapped
+    clearance_m: float = 0.14  # the vehicle's half width plus a margin (deploy.stack sets it per vehicle)
+    soft_m: float = 0.3
+    blocked_cost: float = 25.0
+    soft_cost: float = 3.0
+    lookahead_m: float = 1.5
+    period_s: float = 0.5
+    # bound on one search's work (cells taken from the queue); past it, the route to the cell
+    # nearest the goal so far. Each costs about 2 us here, 4-8 on a Jetson Nano (docs/benchmarks.md)
+    max_expansions: int = 6000
+
+    def __post_init__(self):
+        for name in ("cell_m", "max_range_m", "lookahead_m", "period_s"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"route {name} must be > 0, got {getattr(self, name)!r}")
+        if self.clearance_m < 0.0 or self.soft_m < 0.0 or self.max_cells < 100 or self.max_expansions < 1:
+            raise ValueError("route clearance_m and soft_m must be >= 0, max_cells >= 100, max_expansions >= 1")
+        if self.blocked_cost < 1.0 or self.soft_cost < 1.0:
+            raise ValueError("route blocked_cost and soft_cost must be >= 1")
+
+
+_STEPS = [(di, dj, math.hypot(di, dj)) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
+_SQRT2 = math.sqrt(2.0)
+
+
+class RouteMap:
+    """The occupancy grid of everything seen since the start, and the route to the goal over it."""
+
+    def __init__(self, config: RouteConfig, start_xy: Sequence[float], goal_xy: Sequence[float]):
+        self.config = config
+        lo = np.minimum(start_xy[:2], goal_xy[:2]) - config.margin_m
+        hi = np.maximum(start_xy[:2], goal_xy[:2]) + config.margin_m
+        span = hi - lo
+        self.cell_m = max(config.cell_m, math.sqrt(span[0] * span[1] / config.max_cells))
+        self.origin = lo - 0.5 * self.cell_m  # the start at a cell's centre (margin_m a whole number of cells)
+        self.shape = (int(math.ceil(span[0] / self.cell_m)) + 1, int(math.ceil(span[1] / self.cell_m)) + 1)
+        self.occupied = np.zeros(self.shape, dtype=bool)
+        self.goal = np.asarray(goal_xy[:2], dtype=np.float64)
+        self._costs: Optional[List[float]] = None  # per cell, flat; None: the map changed since
+        self.route: Optional[np.ndarray] = None  # [K, 2] the latest route, car to goal (cell centres)
+        self._route_time = -math.inf
+
+    def cell(self, xy) -> Tuple[int, int]:
+        """The cell of a point, clamped to the map."""
+        ij = np.floor((np.asarray(xy[:2], dtype=np.float64) - self.origin) / self.cell_m).astype(int)
+        return int(np.clip(ij[0], 0, self.shape[0] - 1)), int(np.clip(ij[1], 0, self.shape[1] - 1))
+
+    def add(self, points_world: np.ndarray, lidar_xy: Sequence[float]) -> None:
+        pts = np.asarray(points_world, dtype=np.float64).reshape(-1, 2)
+        d = pts - np.asarray(lidar_xy[:2], dtype=np.float64)
+        pts = pts[(d * d).sum(axis=1) <= self.config.max_range_m ** 2]
+        ij = np.floor((pts - self.origin) / self.cell_m).astype(np.int64)
+        inside = (ij >= 0).all(axis=1) & (ij[:, 0] < self.shape[0]) & (ij[:, 1] < self.shape[1])
+        ij = ij[inside]
+        if len(ij) and not self.occupied[ij[:, 0], ij[:, 1]].all():
+            self.occupied[ij[:, 0], ij[:, 1]] = True
+            self._costs = None
+
+    def _cell_costs(self) -> List[float]:
+        """Cost of stepping onto each cell, flat over the map padded with one marked cell all round
+        (the search needs no bounds checks); inf for a marked cell."""
+        c = self.config
+        near = _dilate(self.occupied, c.clearance_m / self.cell_m)
+        soft = _dilate(self.occupied, (c.clearance_m + c.soft_m) / self.cell_m)
+        cost = np.where(soft, c.soft_cost, 1.0)
+        cost = np.where(near, c.blocked_cost, cost)
+        cost = np.where(self.occupied, math.inf, cost)
+        return np.pad(cost, 1, constant_values=math.inf).ravel().tolist()
+
+    def waypoint(self, xy: Sequence[float], time_s: float) -> Optional[np.ndarray]:
+        """The point `lookahead_m` along the route from `xy`, or None when no route exists. The route
+        is searched again every `period_s` (on the map as it is then): between searches the local
+        planner's own collisions deal with what the map gained."""
+        c = self.config
+        if time_s - self._route_time >= c.period_s:
+            if self._costs is None:
+                self._costs = self._cell_costs()
+            self.route = self._search(self.cell(xy), self.cell(self.goal))
+            self._route_time = time_s
+        if self.route is None:
+            return None
+        route = self.route
+        # from the route's point nearest the car (it has moved since the search)
+        k = int(np.argmin(((route - np.asarray(xy[:2])) ** 2).sum(axis=1)))
+        ahead = np.concatenate([np.asarray(xy[:2], dtype=np.float64)[None], route[k + 1:]])
+        run = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(ahead, axis=0).T))])
+        if run[-1] <= c.lookahead_m:
+            return ahead[-1]  # the route's end (the goal's cell) is within the look-ahead
+        j = int(np.searchsorted(run, c.lookahead_m))
+        f = (c.lookahead_m - run[j - 1]) / (run[j] - run[j - 1])
+        return ahead[j - 1] + f * (ahead[j] - ahead[j - 1])
+
+    def _search(self, start: Tuple[int, int], goal: Tuple[int, int]) -> Optional[np.ndarray]:
+        """A* over the cells, 8-connected (no corner cutting past a marked cell), step cost = length x
+        the cost of the cell stepped onto, octile heuristic; None when the goal cannot be reached.
+        After `max_expansions` cells, the route to the cell nearest the goal among those expanded."""
+        costs = self._costs
+        width = self.shape[1] + 2  # the padded map's row length; cells are numbered flat
+        steps = [(di * width + dj, math.hypot(di, dj), di * width if di and dj else 0, dj if di and dj else 0)
+                 for di, dj, _ in _STEPS]
+        gi, gj = goal[0] + 1, goal[1] + 1
+        target = gi * width + gj
+
+        def h(p: int) -> float:
+            di, dj = divmod(p, width)
+            di, dj = abs(di - gi), abs(dj - gj)
+            return max(di, dj) + (_SQRT2 - 1.0) * min(di, dj)
+
+        origin = (start[0] + 1) * width + start[1] + 1
+        best = [math.inf] * len(costs)
+        parent = [-1] * len(costs)
+        best[origin] = 0.0
+        frontier = [(h(origin), 0.0, origin)]
+        nearest, nearest_h = origin, frontier[0][0]
+        expansions = 0
+        inf = math.inf
+        while frontier:
+            f, g, cur = heapq.heappop(frontier)
+            if cur == target:
+                break
+            if g > best[cur]:
+                continue
+            if f - g < nearest_h:
+                nearest, nearest_h = cur, f - g
+            expansions += 1
+            if expansions > self.config.max_expansions:
+                target = nearest  # out of work: the way to the cell nearest the goal
+                break
+            for offset, length, side_a, side_b in steps:
+                nxt = cur + offset
+                step = costs[nxt]
+                # no diagonal step between two marked cells: a wall of cells touching at corners is closed
+                if step == inf or (side_a and (costs[cur + side_a] == inf or costs[cur + side_b] == inf)):
+                    continue
+                ng = g + length * step
+                if ng < best[nxt]:
+                    best[nxt] = ng
+                    parent[nxt] = cur
+                    heapq.heappush(frontier, (ng + h(nxt), ng, nxt))
+        else:
+            return None
+        cells = []
+        node = target
+        while node != -1:
+            cells.append(divmod(node, width))
+            node = parent[node]
+        ij = np.asarray(cells[::-1], dtype=np.float64) - 1.0  # unpadded cell indices
+        return self.origin + (ij + 0.5) * self.cell_m
+
+
+def _dilate(mask: np.ndarray, radius_cells: float) -> np.ndarray:
+    """Cells within `radius_cells` (centre to centre) of a True cell."""
+    r = int(math.floor(radius_cells))
+    out = mask.copy()
+    nx, ny = mask.shape
+    for di in range(-r, r + 1):
+        for dj in range(-r, r + 1):
+            if (di or dj) and di * di + dj * dj <= radius_cells * radius_cells:
+                out[max(di, 0):nx + min(di, 0), max(dj, 0):ny + min(dj, 0)] |= \
+                    mask[max(-di, 0):nx + min(-di, 0), max(-dj, 0):ny + min(-dj, 0)]
+    return out

@@ -1,0 +1,101 @@
+"""The route over the map of what was seen (deploy.route) against scipy's Dijkstra and by hand."""
+import math
+
+import numpy as np
+import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from deploy.route import RouteConfig, RouteMap
+
+
+def route_cost(m: RouteMap, route: np.ndarray) -> float:
+    costs = np.asarray(m._cell_costs()).reshape(m.shape[0] + 2, m.shape[1] + 2)[1:-1, 1:-1]
+    ij = np.floor((route - m.origin) / m.cell_m).astype(int)
+    steps = np.hypot(*np.diff(ij, axis=0).T)
+    assert (np.abs(np.diff(ij, axis=0)) <= 1).all() and (steps > 0).all()  # 8-connected steps
+    return float((steps * costs[ij[1:, 0], ij[1:, 1]]).sum())
+
+
+def dijkstra_cost(m: RouteMap, start, goal) -> float:
+    """The same graph for scipy: an edge onto every cell that is not marked, length x its cost, and
+    no diagonal edge past a marked cell."""
+    costs = np.asarray(m._cell_costs()).reshape(m.shape[0] + 2, m.shape[1] + 2)[1:-1, 1:-1]
+    nx, ny = m.shape
+    rows, cols, weights = [], [], []
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            if not (di or dj):
+                continue
+            i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+            a, b = i + di, j + dj
+            ok = (a >= 0) & (a < nx) & (b >= 0) & (b < ny)
+            i, j, a, b = i[ok], j[ok], a[ok], b[ok]
+            c = costs[a, b]
+            finite = np.isfinite(c) & np.isfinite(costs[a, j]) & np.isfinite(costs[i, b])
+            rows.append((i * ny + j)[finite])
+            cols.append((a * ny + b)[finite])
+            weights.append(math.hypot(di, dj) * c[finite])
+    graph = coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))),
+                       shape=(nx * ny, nx * ny)).tocsr()
+    return float(dijkstra(graph, indices=start[0] * ny + start[1])[goal[0] * ny + goal[1]])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_route_is_as_cheap_as_dijkstras_and_never_crosses_a_marked_cell(seed):
+    rng = np.random.default_rng(seed)
+    m = RouteMap(RouteConfig(margin_m=1.0), (0.0, 0.0), (3.0, 2.0))
+    m.add(rng.uniform((-0.5, -0.5), (3.5, 2.5), (60, 2)), (1.5, 1.0))
+    start, goal = m.cell((0.0, 0.0)), m.cell((3.0, 2.0))
+    m.occupied[start] = m.occupied[goal] = False
+    m._costs = m._cell_costs()
+    route = m._search(start, goal)
+    expected = dijkstra_cost(m, start, goal)
+    assert route is not None and route_cost(m, route) == pytest.approx(expected, rel=1e-9)
+    ij = np.floor((route - m.origin) / m.cell_m).astype(int)
+    assert not m.occupied[ij[:, 0], ij[:, 1]].any()
+
+
+def test_on_an_empty_map_the_waypoint_is_on_the_line_to_the_goal():
+    m = RouteMap(RouteConfig(), (0.0, 0.0), (5.0, 0.0))
+    np.testing.assert_allclose(m.waypoint((0.0, 0.0), 0.0), (1.5, 0.0), atol=1e-9)
+    np.testing.assert_allclose(m.waypoint((4.0, 0.0), 0.1), (5.0, 0.0))  # the goal within the look-ahead
+
+
+def test_points_beyond_the_mapping_range_and_outside_the_map_are_not_marked():
+    m = RouteMap(RouteConfig(max_range_m=2.0, margin_m=1.0), (0.0, 0.0), (2.0, 0.0))
+    m.add(np.array([[1.95, 0.0], [2.05, 0.0], [50.0, 0.0]]), (0.0, 0.0))
+    assert m.occupied.sum() == 1 and m.occupied[m.cell((1.95, 0.0))]
+
+
+def test_a_car_beside_an_obstacle_still_gets_a_route_and_a_closed_ring_gets_none():
+    m = RouteMap(RouteConfig(), (0.0, 0.0), (3.0, 0.0))
+    m.add(np.array([[0.0, 0.12]]), (0.0, 0.0))  # inside the car's clearance: costly, not forbidden
+    assert m.waypoint((0.0, 0.0), 0.0) is not None
+    ring = 0.5 * np.stack([np.cos(np.linspace(0, 2 * math.pi, 200)), np.sin(np.linspace(0, 2 * math.pi, 200))], 1)
+    closed = RouteMap(RouteConfig(max_expansions=10 ** 6), (0.0, 0.0), (3.0, 0.0))  # work to search it all
+    closed.add(ring + (3.0, 0.0), (3.0, 0.0))  # the goal inside a closed wall
+    assert closed.waypoint((0.0, 0.0), 0.0) is None
+
+
+def test_the_route_is_searched_again_once_its_period_is_over():
+    m = RouteMap(RouteConfig(period_s=0.5), (0.0, 0.0), (5.0, 0.0))
+    first = m.waypoint((0.0, 0.0), 0.0)
+    m.add(np.array([[1.0, 0.0]]), (0.0, 0.0))  # on the line: the route must bend round it
+    np.testing.assert_array_equal(m.waypoint((0.0, 0.0), 0.4), first)  # not yet searched again
+    assert abs(first[1]) < 1e-9 and abs(m.waypoint((0.0, 0.0), 0.5)[1]) > 0.05
+
+
+def test_a_search_out_of_work_heads_for_the_cell_nearest_the_goal():
+    """A long wall across the way and only 50 expansions: the route ends short of the goal, on the
+    near side of the wall, where the search got to; with the work to go round, it reaches the goal."""
+    m = RouteMap(RouteConfig(max_expansions=50, margin_m=3.0), (0.0, 0.0), (4.0, 0.0))
+    m.add(np.stack([np.full(41, 2.0), np.linspace(-2.0, 2.0, 41)], axis=1), (0.0, 0.0))
+    m._costs = m._cell_costs()
+    route = m._search(m.cell((0.0, 0.0)), m.cell((4.0, 0.0)))
+    assert route is not None and np.hypot(*(route[-1] - (4.0, 0.0))) > 1.0
+    assert route[-1][0] < 2.0  # it stopped on the near side of the wall
+    full = RouteMap(RouteConfig(margin_m=3.0), (0.0, 0.0), (4.0, 0.0))
+    full.occupied = m.occupied
+    full._costs = full._cell_costs()
+    np.testing.assert_allclose(full._search(full.cell((0.0, 0.0)), full.cell((4.0, 0.0)))[-1], (4.0, 0.0), atol=1e-9)
