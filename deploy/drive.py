@@ -15,6 +15,7 @@ or exit sends zero speed and centred steering before it propagates.
 import collections
 import logging
 import math
+import threading
 import time
 from dataclasses import dataclass
 from typing import Callable, Optional, Sequence, Tuple
@@ -50,7 +51,7 @@ class DriveConfig:
 
 @dataclass(frozen=True)
 class DriveResult:
-    outcome: str  # "reached" or "time_limit"
+    outcome: str  # "reached", "time_limit" or "stopped" (by the caller's `stop` event)
     time_s: float
     distance_m: float
     replans: int
@@ -121,12 +122,14 @@ def goal_in_odometry_frame(start_pose: Sequence[float], goal_rel: Sequence[float
 
 def drive(bridge, scans, planner, tracker, goal_rel: Sequence[float], config: DriveConfig = DriveConfig(),
           nav_config: Optional[NavigatorConfig] = None, clock: Callable[[], float] = time.monotonic,
-          sleep: Callable[[float], None] = time.sleep, runlog=None) -> DriveResult:
+          sleep: Callable[[float], None] = time.sleep, runlog=None,
+          stop: Optional[threading.Event] = None) -> DriveResult:
     """Drive to `goal_rel` (x, y metres, relative to the car at start) until reached or time runs out.
 
     `bridge` is an open MotorBridge, `scans` an open ScanSource (LaserScans in the body frame's
     orientation, centred on the LiDAR). `runlog`: a deploy.runlog.RunLog that every tick goes
-    into (the caller closes it). Raises whatever failed, after commanding a stop.
+    into (the caller closes it). `stop`: an event that ends the loop, as its time limit would (HIL's
+    supervisor ends a run so). Raises whatever failed, after commanding a stop.
     """
     dt = 1.0 / config.control_hz
     nav_config = nav_config or NavigatorConfig(planning_origin_m=tuple(config.lidar_offset_m))
@@ -149,6 +152,9 @@ def drive(bridge, scans, planner, tracker, goal_rel: Sequence[float], config: Dr
         outcome = "time_limit"
         pose = start
         while clock() - t0 < config.time_limit_s:
+            if stop is not None and stop.is_set():
+                outcome = "stopped"
+                break
             next_tick += dt
             try:
                 bridge.check()

@@ -11,7 +11,7 @@ LiDAR 10 Hz)::
 The Navigator replans (Algorithm 1, `deploy.planner.Planner`) whenever 10% of the current path has
 been driven, and stops the car when the planner reports no free path ("blocked"), a point lies in
 the stop zone ("safety_stop"), or the goal is reached. The twin adds nothing to the planning: it
-only decides the outcome:
+only decides the outcome (twin.outcome, as HIL does):
 
 - "collision": any PyBullet contact point between the car and an obstacle (checked every physics
   step), ends the run at once;
@@ -20,38 +20,33 @@ only decides the outcome:
 - "stuck": the distance to the goal has not improved by `stuck_progress_m` for `stuck_time_s`
   (also how a run that the planner keeps stopped because it sees no way through ends).
 
-`run_closed_loop` returns a frozen RunResult: the result.json keys of docs/twin.md (`to_json()`), plus the
-driven trajectory, the LiDAR points the planner saw (world frame) and every planned path (world
-frame) for the picture (twin/plot.py). docs/twin.md describes every field.
+`run_closed_loop` returns a frozen RunResult (twin.outcome): the result.json keys of docs/twin.md
+(`to_json()`), plus the driven trajectory, the LiDAR points the planner saw (world frame) and every
+planned path (world frame) for the picture (twin/plot.py). docs/twin.md describes every field.
 """
 import logging
 import math
 import os
 import time
 from dataclasses import dataclass, field
-from typing import Any, Dict, Optional, Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 
 from deploy.navigator import STOP_REASONS, Navigator
-from deploy.planner import SOURCES, PlannerConfig
+from deploy.planner import PlannerConfig
 from deploy.stack import PLANNERS, build_planner, build_tracker, models_label, navigator_config, tracker_name
 from smartbsp.errors import InputError
 from smartbsp.frames import to_child, to_parent
 from smartbsp.grid import GridSpec
 from smartbsp.lidar import LidarParams
 from smartbsp.vehicle import VEHICLES
-from twin.metrics import footprint_clearances, latency_percentiles_ms, mean_abs_curvature, path_length
+from twin.outcome import Judge, Record, RunResult, record, run_result
 from twin.sim import Twin, TwinConfig
 from twin.timing import Timing
 from twin.world import World
 
 log = logging.getLogger(__name__)
-
-OUTCOMES = ("reached", "collision", "timeout", "stuck")
-RESULT_KEYS = ("reached", "collided", "outcome", "sim_time_s", "path_length_m", "min_clearance_m",
-               "mean_abs_curvature", "replans", "fallbacks", "plan_latency_ms", "real_time_factor")
-POINT_CELL_M = 0.01  # observed LiDAR points are de-duplicated on a grid this fine
 
 
 @dataclass(frozen=True)
@@ -72,77 +67,6 @@ class ClosedLoopConfig:
     def __post_init__(self):
         if self.stuck_time_s <= 0 or self.stuck_progress_m <= 0:
             raise ValueError("stuck_time_s and stuck_progress_m must be > 0")
-
-
-@dataclass(frozen=True)
-class RunResult:
-    """One closed-loop run. `to_json()` gives result.json; arrays are for the picture."""
-
-    world: str
-    world_file: Optional[str]
-    planner: str
-    models: Optional[str]
-    vehicle: str
-    tracker: str
-    seed: int
-    outcome: str  # one of OUTCOMES
-    collided: bool
-    sim_time_s: float
-    wall_time_s: float
-    path_length_m: float
-    min_clearance_m: float
-    mean_abs_curvature: float
-    replans: int
-    fallbacks: int
-    plan_latency_ms: Dict[str, float]
-    safety_stops: int
-    blocked: int
-    sources: Dict[str, int]
-    final_distance_m: float
-    trajectory: np.ndarray  # [T, 4] time, x, y, yaw of the body frame at every control tick
-    observed_points: np.ndarray  # [P, 2] world frame, the planner's view of every scan (de-duplicated)
-    planned_paths: Tuple[np.ndarray, ...]  # each [S, 2] world frame, one per replan with a free path
-    world_data: World
-    part_times_s: Dict[str, float] = field(default_factory=dict)  # wall time per part of the loop (bench)
-    stop_ticks: Dict[str, int] = field(default_factory=dict)  # control ticks per Navigator stop reason
-    last_source: Optional[str] = None  # the Algorithm-1 source of the last plan (why a run ended)
-    recoveries: int = 0  # times the navigator backed up after a stop with no free path
-    sensor: Dict[str, Any] = field(default_factory=dict)  # the LiDAR that ran and the planner's view of it
-
-    @property
-    def reached(self) -> bool:
-        return self.outcome == "reached"
-
-    @property
-    def real_time_factor(self) -> float:
-        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else float("inf")
-
-    def to_json(self) -> Dict[str, Any]:
-        """result.json: the contract's keys (docs/twin.md) first, then the extras (docs/twin.md)."""
-        return {
-            "reached": self.reached, "collided": self.collided, "outcome": self.outcome,
-            "sim_time_s": _round(self.sim_time_s), "path_length_m": _round(self.path_length_m),
-            "min_clearance_m": _finite_or_none(self.min_clearance_m),
-            "mean_abs_curvature": _round(self.mean_abs_curvature),
-            "replans": self.replans, "fallbacks": self.fallbacks,
-            "plan_latency_ms": {k: _round(v) for k, v in self.plan_latency_ms.items()},
-            "real_time_factor": _round(self.real_time_factor, 2),
-            "world": self.world, "world_file": self.world_file, "planner": self.planner, "models": self.models,
-            "vehicle": self.vehicle, "tracker": self.tracker, "seed": self.seed,
-            "goal": list(self.world_data.goal), "goal_tolerance": self.world_data.goal_tolerance,
-            "final_distance_m": _round(self.final_distance_m),
-            "safety_stops": self.safety_stops, "blocked": self.blocked, "sources": dict(self.sources),
-            "stop_ticks": dict(self.stop_ticks), "last_source": self.last_source, "recoveries": self.recoveries,
-            "sensor": dict(self.sensor), "wall_time_s": _round(self.wall_time_s, 3),
-        }
-
-
-def _round(x: float, nd: int = 6) -> float:
-    return float(round(float(x), nd))
-
-
-def _finite_or_none(x: float) -> Optional[float]:
-    return _round(x) if math.isfinite(x) else None  # inf (empty world) is not JSON
 
 
 # ---------------------------------------------------------------------------------------------
@@ -205,27 +129,16 @@ def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Option
         if gui:
             _gui_camera(twin, world)
         try:
-            result = _loop(twin, nav, world, config, gui, runlog)
+            rec = _loop(twin, nav, world, config, gui, runlog)
         except BaseException:
             if runlog is not None:
                 runlog.close()
             raise
         sensor = {"lidar": lidar.name, "beams": lidar.beams, "fov_deg": lidar.fov_deg, "max_range_m": lidar.max_range_m,
                   "planner_fov_deg": spec.fov_deg, "planner_range_m": spec.range_m}
-    outcome, traj, points, paths, wall, min_clear, final_dist, parts, stops = result
-    run = RunResult(
-        world=world.name, world_file=world_file, planner=planner_kind,
-        models=result_models(models, planner.actors),
-        vehicle=vehicle, tracker=tracker_name(trk), seed=seed, outcome=outcome, collided=outcome == "collision",
-        sim_time_s=float(traj[-1, 0]), wall_time_s=wall, path_length_m=path_length(traj[:, 1:3]),
-        min_clearance_m=min_clear, mean_abs_curvature=mean_abs_curvature(traj[:, 1:3]),
-        replans=nav.replans, fallbacks=planner.stats.fallbacks,
-        plan_latency_ms=latency_percentiles_ms(nav.plan_latencies_s),
-        safety_stops=planner.stats.safety_stops, blocked=planner.stats.by_source["blocked"],
-        sources={s: int(planner.stats.by_source[s]) for s in SOURCES}, final_distance_m=final_dist,
-        trajectory=traj, observed_points=points, planned_paths=paths, world_data=world,
-        part_times_s=parts, stop_ticks=stops, last_source=nav.plan.source if nav.plan is not None else None,
-        recoveries=nav.recoveries, sensor=sensor)
+    run = run_result(rec, world, world_file, planner_kind, result_models(models, planner.actors), vehicle,
+                     tracker_name(trk), seed, planner.stats, nav.replans, nav.plan_latencies_s,
+                     nav.plan.source if nav.plan is not None else None, nav.recoveries, sensor)
     if runlog is not None:
         runlog.close(run.to_json())
     return run
@@ -275,16 +188,14 @@ def _gui_camera(twin: Twin, world: World) -> None:
                                            cameraTargetPosition=[(xmin + xmax) / 2, (ymin + ymax) / 2, 0.0])
 
 
-def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gui: bool, runlog=None):
+def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gui: bool, runlog=None) -> Record:
     dt = twin.timing.control_dt
     limit = world.time_limit if config.max_sim_time_s is None else min(world.time_limit, config.max_sim_time_s)
     n_ticks = int(math.floor(limit / dt + 1e-9))
     traj = np.empty((n_ticks + 1, 4))
     points_seen = []
     paths = []
-    best_dist = twin.distance_to_goal()
-    best_time = 0.0
-    outcome = "timeout"
+    judge = Judge(world, config.stuck_time_s, config.stuck_progress_m, twin.distance_to_goal())
     twin.watch_contacts = True
     scan = twin.scan()
     view = twin.planner_view(scan)
@@ -296,20 +207,10 @@ def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gu
     while True:
         pose = twin.pose()
         traj[tick] = (twin.time_s, pose[0], pose[1], pose[2])
-        if twin.collided_since_check():
-            outcome = "collision"
-            break
-        dist = math.hypot(world.goal[0] - pose[0], world.goal[1] - pose[1])
-        if dist <= world.goal_tolerance:
-            outcome = "reached"
-            break
-        if dist < best_dist - config.stuck_progress_m:
-            best_dist, best_time = dist, twin.time_s
-        elif twin.time_s - best_time >= config.stuck_time_s:
-            outcome = "stuck"
-            break
-        if tick >= n_ticks:
+        outcome = judge(twin.time_s, pose, twin.collided_since_check())
+        if outcome is None and tick >= n_ticks:
             outcome = "timeout"
+        if outcome is not None:
             break
         t0 = clock()
         # the whole scan: the planner bins its own field of view, the recovery looks behind the car
@@ -344,11 +245,5 @@ def _loop(twin: Twin, nav: Navigator, world: World, config: ClosedLoopConfig, gu
     wall = clock() - wall0
     parts["planning"] = float(sum(nav.plan_latencies_s))  # inside "navigator"
     parts["other"] = wall - parts["physics"] - parts["lidar"] - parts["navigator"]
-    traj = traj[:tick + 1].copy()
-    v = twin.vehicle.params
-    clear = footprint_clearances(twin.geometry, traj[:, 1:], v.length_m, v.width_m, v.body_center_x_m)
-    min_clear = float(clear.min()) if len(clear) else math.inf
-    pts = np.concatenate(points_seen) if points_seen else np.zeros((0, 2))
-    if len(pts):
-        pts = np.unique(np.round(pts / POINT_CELL_M).astype(np.int64), axis=0) * POINT_CELL_M
-    return outcome, traj, pts, tuple(paths), wall, min_clear, twin.distance_to_goal(), parts, stops
+    return record(outcome, traj[:tick + 1].copy(), twin, points_seen, paths, wall, twin.distance_to_goal(),
+                  part_times_s=parts, stop_ticks=stops)

@@ -34,7 +34,8 @@ from smartbsp import validate as v
 from smartbsp.errors import InputError
 from smartbsp.files import write_json_atomic, write_text_atomic
 from smartbsp.vehicle import VEHICLES
-from twin.closed_loop import ClosedLoopConfig, RunResult, run_closed_loop
+from twin.closed_loop import ClosedLoopConfig, run_closed_loop
+from twin.outcome import RunResult
 from twin.world import World
 
 log = logging.getLogger("smartbsp.twin")

@@ -17,9 +17,10 @@ What runs where (all in this process, in threads, on the wall clock)::
         until the wall clock catches up), casts a scan every control tick, records the ground truth
 
 Only the physics thread touches PyBullet; the emulators' callbacks read the state it publishes.
-The outcome is judged on the twin's ground truth, as in `twin.closed_loop` (collision from PyBullet
-contacts after every physics step, min clearance from the twin's footprint, reached within the
-world's goal tolerance of the true pose, stuck, timeout on the wall clock), never on the car's belief.
+The outcome is judged on the twin's ground truth by twin.outcome, as in `twin.closed_loop` (collision
+from PyBullet contacts after every physics step, min clearance from the twin's footprint, reached
+within the world's goal tolerance of the true pose, stuck, timeout on the wall clock), never on the
+car's belief.
 The run clock starts when the vehicle side is up (bridge ready, first whole scan received).
 
 `run_hil(world, out_dir, ...)` writes result.json (the keys of `smartbsp twin run`, plus the HIL
@@ -49,9 +50,9 @@ from smartbsp.errors import InputError
 from smartbsp.frames import to_child, to_parent, wrap_angle
 from smartbsp.lidar import beam_angles, filter_to_fov
 from smartbsp.vehicle import JETRACER, steer_from_yaw_rate
-from twin.closed_loop import POINT_CELL_M, RunResult, open_run_log, planner_spec, result_models
+from twin.closed_loop import open_run_log, planner_spec, result_models
 from twin.faults import Fault, FaultCampaign, check_faults
-from twin.metrics import footprint_clearances, latency_percentiles_ms, mean_abs_curvature, path_length
+from twin.outcome import Judge, RunResult, record, run_result
 from twin.sim import Twin, TwinConfig
 from twin.timing import Timing
 from twin.world import World
@@ -168,6 +169,7 @@ class TwinHardware:
         self.wall_start: Optional[float] = None
         self.wall_end: Optional[float] = None
         self.trajectory: List[Tuple[float, float, float, float]] = []
+        self.judge: Optional[Judge] = None
         self.outcome: Optional[str] = None
         self.end_speed_mps = 0.0
         self.max_lag_s = 0.0
@@ -352,31 +354,22 @@ class TwinHardware:
         self.wall_start = time.monotonic()
         self.twin.watch_contacts = True
         self.twin.collided_since_check()  # contacts before the start (none: the car stood still) do not count
-        self._best = (self.twin.distance_to_goal(), 0.0)
+        cfg = self.config
+        self.judge = Judge(self.world, cfg.stuck_time_s, cfg.stuck_progress_m, self.twin.distance_to_goal())
 
     def _judge(self, state: _State) -> None:
-        tw, cfg, world = self.twin, self.config, self.world
+        cfg = self.config
         t = state.time_s - self.t_start
         x, y, yaw = state.pose
         self.trajectory.append((t, x, y, yaw))
-        dist = math.hypot(world.goal[0] - x, world.goal[1] - y)
-        outcome = None
-        if tw.collided_since_check():
-            outcome = "collision"
-        elif dist <= world.goal_tolerance:
-            outcome = "reached"
-        elif self._finish.is_set():
+        outcome = self.judge(t, state.pose, self.twin.collided_since_check())
+        if outcome is None and self._finish.is_set():
             outcome = "stuck"  # the vehicle side stopped short of the goal (or failed)
-        else:
-            best, best_t = self._best
-            if dist < best - cfg.stuck_progress_m:
-                self._best = (dist, t)
-            elif t - best_t >= cfg.stuck_time_s:
-                outcome = "stuck"
+        if outcome is None:
             wall = time.monotonic() - self.wall_start
-            if outcome is None and wall >= self.limit_s:
+            if wall >= self.limit_s:
                 outcome = "timeout"
-            elif outcome is None and cfg.end_when_settled_s is not None and self.campaign is not None:
+            elif cfg.end_when_settled_s is not None and self.campaign is not None:
                 settled = self.campaign.settled_s()
                 if settled is not None and wall >= settled + cfg.end_when_settled_s:
                     outcome = "timeout"  # the faults' story is told: cut the run as --max-time would
@@ -429,14 +422,10 @@ class _RecordingPlanner:
         return plan
 
 
-class _RunEnded(Exception):
-    """Raised in the drive loop's sleep when the supervisor ended the run and the loop did not notice."""
-
-
 class VehicleSide(threading.Thread):
     """`deploy.drive.drive` in a thread, on the real bridge and LiDAR driver. The supervisor ends it
-    with `end()`: the loop's clock then jumps past its time limit, so it returns its DriveResult and
-    commands a stop on the way out, exactly as when its own time limit runs out on the car."""
+    with `end()`, which sets the drive loop's `stop` event: the loop returns its DriveResult
+    ("stopped") and commands a stop on the way out, as when its own time limit runs out on the car."""
 
     def __init__(self, bridge_spec: str, lidar_spec: str, planner, tracker, goal_rel, drive_config, nav_config,
                  on_ready, startup_timeout_s: float, runlog=None):
@@ -452,19 +441,10 @@ class VehicleSide(threading.Thread):
         self.bridge = None
         self.scans = None
         self.startup_extra_s = 0.0
-        self._ended_at: Optional[float] = None
+        self.ended = threading.Event()
 
     def end(self) -> None:
-        if self._ended_at is None:
-            self._ended_at = time.monotonic()
-
-    def clock(self) -> float:
-        return time.monotonic() + (0.0 if self._ended_at is None else 1e9)
-
-    def sleep(self, seconds: float) -> None:
-        if self._ended_at is not None and time.monotonic() - self._ended_at > 0.2:
-            raise _RunEnded("the HIL run ended")
-        time.sleep(seconds)
+        self.ended.set()
 
     def run(self) -> None:
         from deploy.bridge import make_bridge
@@ -479,14 +459,13 @@ class VehicleSide(threading.Thread):
                 scans.read_scan(self.startup_timeout_s)
                 self.ready.set()
                 self.on_ready()
-                if self._ended_at is None:
+                if not self.ended.is_set():
+                    # its ticks wait on `ended` too: the run's end cuts the last one short
                     self.result = drive(bridge, scans, self.planner, self.tracker, self.goal_rel, self.drive_config,
-                                        self.nav_config, clock=self.clock, sleep=self.sleep, runlog=self.runlog)
-        except _RunEnded:
-            pass
+                                        self.nav_config, sleep=self.ended.wait, runlog=self.runlog, stop=self.ended)
         except BaseException as exc:  # noqa: BLE001 - reported in the result / by the supervisor
             self.error = exc
-            if self._ended_at is None:
+            if not self.ended.is_set():
                 log.error("HIL vehicle side failed: %r", exc)
 
 
@@ -851,38 +830,23 @@ def _shut_down(hw: TwinHardware, vehicle: Optional[VehicleSide], emulators: Opti
 def _result(world, world_file, planner, models, config, seed, hw: TwinHardware, vehicle: VehicleSide,
             rec: _RecordingPlanner, extras: Dict[str, Any]) -> HilResult:
     traj = np.array(hw.trajectory, dtype=np.float64).reshape(-1, 4)
-    v = hw.twin.vehicle.params
-    clear = footprint_clearances(hw.twin.geometry, traj[:, 1:], v.length_m, v.width_m, v.body_center_x_m)
-    pts = np.concatenate(rec.points) if rec.points else np.zeros((0, 2))
-    if len(pts):
-        pts = np.unique(np.round(pts / POINT_CELL_M).astype(np.int64), axis=0) * POINT_CELL_M
-    stats = rec.stats
     drive_result = vehicle.result
     x, y, yaw = traj[-1, 1:] if len(traj) else world.start
     final_dist = math.hypot(world.goal[0] - x, world.goal[1] - y)
     wall = (hw.wall_end or time.monotonic()) - hw.wall_start
-    from deploy.planner import SOURCES
-
-    run = RunResult(
-        world=world.name, world_file=world_file, planner=planner,
-        models=result_models(models, rec.actors if planner == "smartbsp" else None),
-        vehicle="jetracer", tracker=config.tracker, seed=seed, outcome=hw.outcome, collided=hw.outcome == "collision",
-        sim_time_s=float(traj[-1, 0]) if len(traj) else 0.0, wall_time_s=wall, path_length_m=path_length(traj[:, 1:3]),
-        min_clearance_m=float(clear.min()) if len(clear) else math.inf,
-        mean_abs_curvature=mean_abs_curvature(traj[:, 1:3]),
-        replans=len(rec.latencies_s), fallbacks=stats.fallbacks,
-        plan_latency_ms=latency_percentiles_ms(rec.latencies_s),
-        safety_stops=stats.safety_stops, blocked=stats.by_source["blocked"],
-        sources={s: int(stats.by_source[s]) for s in SOURCES}, final_distance_m=final_dist,
-        trajectory=traj, observed_points=pts, planned_paths=tuple(rec.world_paths), world_data=hw.world,
-        last_source=rec.last_source, recoveries=drive_result.recoveries if drive_result is not None else 0)
+    truth = record(hw.outcome, traj, hw.twin, rec.points, rec.world_paths, wall, final_dist)
+    run = run_result(truth, hw.world, world_file, planner,
+                     result_models(models, rec.actors if planner == "smartbsp" else None), "jetracer", config.tracker,
+                     seed, rec.stats, len(rec.latencies_s), rec.latencies_s, rec.last_source,
+                     drive_result.recoveries if drive_result is not None else 0)
     odo = vehicle.bridge.odometry if vehicle.bridge is not None else None
     if odo is not None and len(traj):
         believed = to_parent(np.array([[odo.x, odo.y]]), world.start)[0]
         extras["odometry_error_m"] = round(float(math.hypot(believed[0] - x, believed[1] - y)), 4)
     extras.update({
         "drive_outcome": ("killed" if getattr(vehicle, "killed", False) else "error" if vehicle.error is not None else
-                          drive_result.outcome if drive_result is not None and drive_result.time_s < 1e8 else "ended"),
+                          drive_result.outcome if drive_result is not None and drive_result.outcome != "stopped"
+                          else "ended"),
         "vehicle_error": repr(vehicle.error) if vehicle.error is not None else None,
         "link_outage_ticks": drive_result.link_outage_ticks if drive_result is not None else None,
         "scan_age_ms_p50": (round(drive_result.scan_age_ms_p50, 1)

@@ -14,7 +14,7 @@ OUTCOME_COLORS = {"reached": "tab:green", "collision": "tab:red", "timeout": "ta
 
 
 def plot_run(result, path: str, dpi: int = 130) -> str:
-    """Draw `result` (a twin.closed_loop.RunResult) to `path` (PNG, written atomically)."""
+    """Draw `result` (a twin.outcome.RunResult) to `path` (PNG, written atomically)."""
     import matplotlib
 
     matplotlib.use("Agg")

@@ -129,3 +129,17 @@ def test_an_exception_in_the_loop_stops_the_car_first(rig):
               DriveConfig(time_limit_s=10.0, lidar_offset_m=OFFSET), NavigatorConfig(planning_origin_m=OFFSET))
     assert world.travelled > 0.0  # it was driving
     assert_stopped(board)
+
+
+def test_a_stop_event_ends_the_loop_and_stops_the_car(rig):
+    """HIL's supervisor ends a drive so: the loop returns its result ("stopped") and commands a stop."""
+    world, board, bridge, scans = rig
+    stop = threading.Event()
+    timer = threading.Timer(1.0, stop.set)
+    timer.start()
+    result = drive(bridge, scans, Planner(None), build_tracker("pure_pursuit", JETRACER, 0.3), (5.0, 0.0),
+                   DriveConfig(time_limit_s=10.0, lidar_offset_m=OFFSET), NavigatorConfig(planning_origin_m=OFFSET),
+                   stop=stop)
+    timer.join()
+    assert result.outcome == "stopped" and 1.0 <= result.time_s < 5.0
+    assert_stopped(board)

@@ -15,9 +15,10 @@ import pytest
 from smartbsp.cli import main
 from smartbsp.lidar import LidarParams, lidar_for_vehicle
 from smartbsp.vehicle import JETRACER
-from twin.closed_loop import RESULT_KEYS, ClosedLoopConfig, run_closed_loop
+from twin.closed_loop import ClosedLoopConfig, run_closed_loop
 from twin.generators import shipped_world_path
 from twin.metrics import footprint_clearances, mean_abs_curvature, path_length
+from twin.outcome import RESULT_KEYS
 from twin.world import Box, WorldGeometry, footprint, load_world, world_from_dict
 
 pytest.importorskip("pybullet")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from smartbsp.cli import main
-from twin.closed_loop import RESULT_KEYS
+from twin.outcome import RESULT_KEYS
 from twin.world import world_from_dict
 
 pytest.importorskip("pybullet")
