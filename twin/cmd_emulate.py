@@ -55,7 +55,7 @@ def run(args) -> int:
     from smartbsp.errors import InputError
     from twin.cmd_twin import resolve_world
     from twin.emulate import DEFAULT_LINKS, EmulatorRig
-    from twin.hil import HilError
+    from twin.hil_rig import HilError
 
     links = args.link or []
     if len(links) > len(args.devices):

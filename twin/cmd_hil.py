@@ -106,7 +106,8 @@ def run(args) -> int:
     from deploy.bridge import sigterm_raises
     from deploy.runlog import log_path_for
     from twin.cmd_twin import output_folder, resolve_world, summary_line
-    from twin.hil import HilConfig, HilError, hil_run, write_hil
+    from twin.hil import HilConfig, hil_run, write_hil
+    from twin.hil_rig import HilError
 
     world, source = resolve_world(args.world, args.start, args.goal, args.goal_tolerance, args.time_limit,
                                   args.skip_unsupported)

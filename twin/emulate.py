@@ -1,6 +1,6 @@
 """The twin as the car's devices for anyone's stack: `smartbsp emulate` (docs/twin.md, "Emulated devices").
 
-The HIL rig's hardware side (`twin.hil.TwinHardware`: the twin stepped in real time, its board and
+The HIL rig's hardware side (`twin.hil_rig.TwinHardware`: the twin stepped in real time, its board and
 LiDAR callbacks) runs the emulators of `deploy.emulators` on links a user's own driver opens, with
 no vehicle side of ours: whatever connects drives the car (velocity or HostCommand frames move the
 twin's JetRacer) and sees the world (the RPLIDAR streams the twin's ray-cast scans from wherever
@@ -20,8 +20,8 @@ from typing import Any, List, Optional, Sequence, Tuple
 import numpy as np
 
 from smartbsp.errors import InputError
-from twin.hil import (
-    HilConfig,
+from twin.hil import HilConfig
+from twin.hil_rig import (
     HilError,
     TwinHardware,
     can_board_emulator,

@@ -2,11 +2,11 @@
 
 What runs where (all in this process, in threads, on the wall clock)::
 
-    vehicle side (exactly what `smartbsp drive` runs on the Jetson)
+    vehicle side (exactly what `smartbsp drive` runs on the Jetson; twin.hil_vehicle)
       deploy.drive.drive  ── deploy.bridge (make_bridge spec) ──► serial 0xAA55 over a pty, or
         Navigator/Planner/tracker                                CAN frames over slcan on TCP
                           ◄─ deploy.lidar (make_scan_source) ◄── RPLIDAR protocol over a pty
-    hardware side (the twin plays the car)
+    hardware side (the twin plays the car; twin.hil_rig)
       deploy.emulators.EmulatedJetRacerBoard / EmulatedCanBoard: decode the commands, set the twin's
         speed and steering, report the twin's odometry (serial: pose and increments; CAN: wheel speed
         and steering angle, which the host integrates itself)
@@ -31,28 +31,21 @@ every thread and emulator is closed.
 """
 import logging
 import math
-import os
-import signal
-import subprocess
-import sys
-import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
-from deploy.emulators.can_board import CanBoardCommand, CanBoardState
-from deploy.emulators.jetracer_board import BoardCommand
-from deploy.emulators.rplidar import LidarState
 from deploy.stack import DEFAULT_TRACKER, PLANNERS, TRACKERS, build_planner, build_tracker, navigator_config
 from smartbsp.errors import InputError
-from smartbsp.frames import to_child, to_parent, wrap_angle
-from smartbsp.lidar import beam_angles, filter_to_fov
-from smartbsp.vehicle import JETRACER, steer_from_yaw_rate
+from smartbsp.frames import to_child, to_parent
+from smartbsp.vehicle import JETRACER
 from twin.closed_loop import open_run_log, planner_spec, result_models
 from twin.faults import Fault, FaultCampaign, check_faults
-from twin.outcome import Judge, RunResult, record, run_result
+from twin.hil_rig import Emulators, FaultRig, HilError, TwinHardware
+from twin.hil_vehicle import RecordingPlanner, VehicleProcess, VehicleSide
+from twin.outcome import RunResult, record, run_result
 from twin.sim import Twin, TwinConfig
 from twin.timing import Timing
 from twin.world import World
@@ -61,12 +54,6 @@ log = logging.getLogger(__name__)
 
 BRIDGES = ("serial", "can")
 ODOMETRY_RANGE_M = 32.0  # the serial board sends x and y as int16 millimetres
-CAN_SPEED_LIMIT_MPS = 3.0  # BoardStatus.wheel_speed's range (deploy/jetracer_can.dbc)
-CAN_STATUS_PERIOD_S = 0.02  # BoardStatus's cycle time (deploy/jetracer_can.dbc)
-
-
-class HilError(RuntimeError):
-    """The HIL rig itself failed (an emulator or the physics thread died, the vehicle never came up)."""
 
 
 @dataclass(frozen=True)
@@ -118,589 +105,6 @@ class HilResult:
         return data
 
 
-# ---------------------------------------------------------------------------------------------
-# The hardware side: the twin in real time
-
-
-@dataclass(frozen=True)
-class _State:
-    """What the physics thread publishes for the emulators after every control tick."""
-
-    time_s: float
-    pose: Tuple[float, float, float]  # world frame, ground truth
-    odom: Tuple[float, float, float]  # the same pose in the odometry frame (the start pose is the origin)
-    speed: float  # forward speed of the body origin, m/s
-    yaw_rate: float
-    steer: float  # the applied (rate-limited) bicycle steering angle
-
-
-class TwinHardware:
-    """The twin as the car's hardware: physics stepped in real time in a thread of its own, the
-    state callbacks of the emulated board and LiDAR, and the ground-truth record of the run."""
-
-    def __init__(self, twin: Twin, world: World, config: HilConfig):
-        self.twin = twin
-        self.world = world
-        self.config = config
-        self.limit_s = world.time_limit if config.max_time_s is None else min(world.time_limit, config.max_time_s)
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._begin = threading.Event()
-        self._finish = threading.Event()
-        self.finished = threading.Event()
-        self.error: Optional[BaseException] = None
-        self._thread: Optional[threading.Thread] = None
-        p = twin.lidar.params
-        self._angles = beam_angles(p) + p.mount_yaw_rad  # body-frame directions of the twin's beams
-        self._command = (0.0, 0.0, time.monotonic())  # speed, steer, when the board last reported it
-        self.board_command = (0.0, 0.0)  # the board's effective command, as it last reported it
-        self._last_reported: Optional[Tuple[float, float, float]] = None
-        self._odom_origin = tuple(world.start)  # the board's odometry frame (a board reset moves it)
-        self._encoder: Optional[Tuple[Tuple[float, float, float], float]] = None  # CAN: pose, carry
-        self.scans_frozen = False  # fault: the twin's scans stop advancing
-        self.board_zero_since: Optional[float] = 0.0  # monotonic time the board's command became zero speed
-        self._applied_zero_since: Optional[float] = 0.0  # twin time the physics began applying a zero speed
-        self.campaign: Optional[FaultCampaign] = None
-        self.lost_time_s = 0.0
-        self._state = self._snapshot()
-        self._scan = LidarState(self._angles, twin.lidar.scan(self._state.pose), twin.time_s)
-        # the run (written by the physics thread only)
-        self.t_start: Optional[float] = None
-        self.wall_start: Optional[float] = None
-        self.wall_end: Optional[float] = None
-        self.trajectory: List[Tuple[float, float, float, float]] = []
-        self.judge: Optional[Judge] = None
-        self.outcome: Optional[str] = None
-        self.end_speed_mps = 0.0
-        self.max_lag_s = 0.0
-        self.scans_cast = 0
-
-    # -- the run, from the supervisor -------------------------------------------------------------
-    def start(self) -> "TwinHardware":
-        self._thread = threading.Thread(target=self._main, name="hil twin physics", daemon=True)
-        self._thread.start()
-        return self
-
-    def begin_run(self) -> None:
-        """The vehicle side is up: the run clock (trajectory, stuck rule, time limit) starts now."""
-        self._begin.set()
-
-    def finish(self) -> None:
-        """End the run at the next tick (the vehicle side stopped on its own): judged on the truth."""
-        self._finish.set()
-
-    def command_stop(self) -> None:
-        with self._lock:
-            self._command = (0.0, 0.0, time.monotonic())
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join()
-            self._thread = None
-        self.twin.stop()  # whatever the board said last, the twin's car ends commanded to a stop
-
-    @property
-    def alive(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
-
-    @property
-    def state(self) -> _State:
-        return self._state
-
-    # -- emulator callbacks (their threads) -------------------------------------------------------
-    def board_state(self, command: BoardCommand, now: float):
-        """EmulatedJetRacerBoard's callback: (vx, yaw rate) -> the twin's (speed, steer); the status
-        frame carries the twin's pose in the odometry frame and the increments since the last frame."""
-        from deploy.bridge.jetracer_protocol import BoardStatus
-
-        steer = steer_from_yaw_rate(command.vx, command.yaw_rate, self.twin.vehicle.params.wheelbase_m)
-        self._set_command(command.vx, steer)
-        s = self._state
-        x, y, yaw = s.odom
-        px, py, pyaw = self._last_reported if self._last_reported is not None else s.odom
-        self._last_reported = s.odom
-        c, sn = math.cos(pyaw), math.sin(pyaw)
-        dx, dy = c * (x - px) + sn * (y - py), -sn * (x - px) + c * (y - py)
-        track = self.twin.vehicle.params.track_m
-        left = int(round((s.speed - s.yaw_rate * track / 2.0) * 1000.0))
-        right = int(round((s.speed + s.yaw_rate * track / 2.0) * 1000.0))
-        set_l = int(round((command.vx - command.yaw_rate * track / 2.0) * 1000.0))
-        set_r = int(round((command.vx + command.yaw_rate * track / 2.0) * 1000.0))
-        return BoardStatus(gyro=(0.0, 0.0, s.yaw_rate), accel=(0.0, 0.0, 9.8), angles_deg=(0.0, 0.0, math.degrees(yaw)),
-                           x=x, y=y, yaw=yaw, d_x=dx, d_y=dy, d_yaw=wrap_angle(yaw - pyaw),
-                           wheel_speed_left=left, wheel_speed_right=right,
-                           wheel_setpoint_left=set_l, wheel_setpoint_right=set_r)
-
-    def can_state(self, command: CanBoardCommand, now: float) -> CanBoardState:
-        """EmulatedCanBoard's callback, once per status period: (speed, steer) straight to the twin;
-        the twin's wheel speed and steering angle back (the host integrates its own odometry).
-
-        The wheel speed is what the board's encoder counts in one status period: the distance the
-        twin's car moved since the previous frame over the nominal 20 ms, which is the time step the
-        host integrates it over (the frame counter, see CanOdometry). On a loaded machine neither
-        the board's thread nor the host keeps to 20 ms and the twin falls behind real time; the
-        integral stays the twin's own path whatever the timing (before this, dead reckoning timed
-        by the host's clock ran 0.1-0.5 m ahead of the car and a CAN HIL run ended short)."""
-        self._set_command(command.speed, command.steer)
-        s = self._state
-        speed = s.speed
-        last = self._encoder
-        if last is not None:
-            x0, y0, yaw0 = last[0]
-            mid = yaw0 + 0.5 * wrap_angle(s.pose[2] - yaw0)
-            moved = (s.pose[0] - x0) * math.cos(mid) + (s.pose[1] - y0) * math.sin(mid) + last[1]
-            speed = max(-CAN_SPEED_LIMIT_MPS, min(CAN_SPEED_LIMIT_MPS, moved / CAN_STATUS_PERIOD_S))
-            carry = moved - speed * CAN_STATUS_PERIOD_S  # beyond the frame's range: reported in the next ones
-        else:
-            carry = 0.0
-        self._encoder = (s.pose, carry)
-        return CanBoardState(wheel_speed=speed, steer_angle=s.steer)
-
-    def lidar_state(self, now: float) -> LidarState:
-        """EmulatedRPLidar's callback: the twin's latest scan (ranges from the LiDAR, body-frame angles)."""
-        return self._scan
-
-    def block_goal(self) -> None:
-        """A post appears on the goal, wider than the goal tolerance (the goal cannot be reached)."""
-        from twin.world import Circle
-
-        self.twin.add_obstacles([Circle(tuple(self.world.goal), self.world.goal_tolerance + 0.25)])
-        self.world = self.twin.world
-
-    def reset_odometry(self) -> None:
-        """The serial board rebooted: its odometry restarts from zero at the car's pose now."""
-        self._odom_origin = self._state.pose
-        self._last_reported = None
-
-    def _set_command(self, speed: float, steer: float) -> None:
-        now = time.monotonic()
-        with self._lock:
-            self._command = (float(speed), float(steer), now)
-        if speed != 0.0:
-            self.board_zero_since = None
-        elif self.board_zero_since is None:
-            self.board_zero_since = now  # the board's own clock: when its effective command became a stop
-        self.board_command = (float(speed), float(steer))
-
-    # -- the physics thread -----------------------------------------------------------------------
-    def _snapshot(self) -> _State:
-        tw = self.twin
-        pose = tw.pose()
-        sx, sy, syaw = self._odom_origin
-        odom_xy = to_child(np.array([pose[:2]]), (sx, sy, syaw))[0]
-        v, _, w = tw.vehicle.velocity()
-        return _State(tw.time_s, pose, (float(odom_xy[0]), float(odom_xy[1]), wrap_angle(pose[2] - syaw)), v, w,
-                      float(tw.vehicle.steer))
-
-    def _main(self) -> None:
-        tw, cfg = self.twin, self.config
-        clock = time.monotonic
-        sim0, wall0 = tw.time_s, clock()
-        try:
-            while not self._stop.is_set():
-                with self._lock:
-                    speed, steer, stamp = self._command
-                if clock() - stamp > cfg.board_watchdog_s + 0.5:  # the board's thread is gone: no stale command
-                    speed = steer = 0.0
-                tw.command(speed, steer)
-                if speed != 0.0:
-                    self._applied_zero_since = None
-                elif self._applied_zero_since is None:
-                    self._applied_zero_since = tw.time_s
-                tw.step_control()
-                self._state = state = self._snapshot()
-                if self._begin.is_set() and self.t_start is None:
-                    self._start_run(state)
-                # a fresh scan every control tick, not only on the twin's 10 Hz LiDAR ticks: the live
-                # emulator takes the latest for every batch of samples it sends (its own 10 Hz revolution
-                # on the wall clock), so each sample is at most one control tick old when it goes out
-                if not self.scans_frozen:
-                    self._scan = LidarState(self._angles, tw.lidar.scan(state.pose), state.time_s)
-                    self.scans_cast += 1
-                if self.t_start is not None and self.outcome is None:
-                    if self.campaign is not None:
-                        self.campaign.tick(self._fault_clock(state))
-                    self._judge(state)
-                ahead = (tw.time_s - sim0) - (clock() - wall0)
-                self.max_lag_s = max(self.max_lag_s, -ahead)
-                if ahead > 0.0:
-                    self._stop.wait(ahead)
-                elif ahead < -0.1:  # fell behind real time (a loaded machine): carry on from now
-                    log.warning("HIL: the twin fell %.2f s behind real time", -ahead)
-                    self.lost_time_s += -ahead  # the wheels did not turn in that time (see can_state)
-                    sim0, wall0 = tw.time_s, clock()
-        except BaseException as exc:  # noqa: BLE001 - re-raised by the supervisor
-            self.error = exc
-            log.error("HIL twin physics failed: %r", exc)
-        finally:
-            self.finished.set()
-
-    def _fault_clock(self, state: _State):
-        """What the fault campaign reads at a tick: real time (the emulators' clock) since the run
-        began, and the wheels' state. `board_stopped_s`: when the board's command became a stop
-        (None while it drives); `braking_s`: how long the twin's physics have applied that stop
-        and `stopped`: whether the wheels are at rest (twin time: on a loaded machine the twin
-        lags real time, and the braking is the twin's physics, not the wall clock's)."""
-        from twin.faults import Tick
-
-        zero = self.board_zero_since
-        braking = None if self._applied_zero_since is None else state.time_s - self._applied_zero_since
-        return Tick(time.monotonic() - self.wall_start, None if zero is None else zero - self.wall_start,
-                    braking, state.speed)
-
-    def _start_run(self, state: _State) -> None:
-        self.t_start = state.time_s
-        self.wall_start = time.monotonic()
-        self.twin.watch_contacts = True
-        self.twin.collided_since_check()  # contacts before the start (none: the car stood still) do not count
-        cfg = self.config
-        self.judge = Judge(self.world, cfg.stuck_time_s, cfg.stuck_progress_m, self.twin.distance_to_goal())
-
-    def _judge(self, state: _State) -> None:
-        cfg = self.config
-        t = state.time_s - self.t_start
-        x, y, yaw = state.pose
-        self.trajectory.append((t, x, y, yaw))
-        outcome = self.judge(t, state.pose, self.twin.collided_since_check())
-        if outcome is None and self._finish.is_set():
-            outcome = "stuck"  # the vehicle side stopped short of the goal (or failed)
-        if outcome is None:
-            wall = time.monotonic() - self.wall_start
-            if wall >= self.limit_s:
-                outcome = "timeout"
-            elif cfg.end_when_settled_s is not None and self.campaign is not None:
-                settled = self.campaign.settled_s()
-                if settled is not None and wall >= settled + cfg.end_when_settled_s:
-                    outcome = "timeout"  # the faults' story is told: cut the run as --max-time would
-        if outcome is not None:
-            self.outcome = outcome
-            self.wall_end = time.monotonic()
-            self.end_speed_mps = state.speed
-            self.finished.set()
-
-
-# ---------------------------------------------------------------------------------------------
-# The vehicle side: deploy.drive against the emulators' endpoints
-
-
-class _RecordingPlanner:
-    """The car's Planner, unchanged, with every plan() timed and its path and the points it binned
-    kept for the result and the picture, placed in the world at the twin's true pose (the car's
-    belief may differ: that is what the picture should show against the obstacles)."""
-
-    def __init__(self, planner, hardware: TwinHardware, origin: Sequence[float], spec):
-        self._planner = planner
-        self._hw = hardware
-        self._origin = origin
-        self._fov = math.radians(spec.fov_deg)
-        self._range = spec.range_m
-        self.latencies_s: List[float] = []
-        self.world_paths: List[np.ndarray] = []  # not `paths`: that is the planner's PathSet
-        self.points: List[np.ndarray] = []
-        self.last_source: Optional[str] = None
-
-    def __getattr__(self, name):  # stats, config, ...: the planner's own
-        if name.startswith("__") or name == "_planner":
-            raise AttributeError(name)
-        return getattr(self._planner, name)
-
-    def plan(self, points_body, goal_body, remembered=None):
-        x, y, yaw = self._hw.state.pose
-        ox, oy = self._origin
-        c, s = math.cos(yaw), math.sin(yaw)
-        frame = (x + c * ox - s * oy, y + s * ox + c * oy, yaw)
-        t0 = time.perf_counter()
-        plan = self._planner.plan(points_body, goal_body, remembered)
-        self.latencies_s.append(time.perf_counter() - t0)
-        self.last_source = plan.source
-        if plan.ok:
-            self.world_paths.append(to_parent(plan.path, frame))
-        view = filter_to_fov(points_body, self._fov, self._range)
-        if len(view):
-            self.points.append(to_parent(view, frame))
-        return plan
-
-
-class VehicleSide(threading.Thread):
-    """`deploy.drive.drive` in a thread, on the real bridge and LiDAR driver. The supervisor ends it
-    with `end()`, which sets the drive loop's `stop` event: the loop returns its DriveResult
-    ("stopped") and commands a stop on the way out, as when its own time limit runs out on the car."""
-
-    def __init__(self, bridge_spec: str, lidar_spec: str, planner, tracker, goal_rel, drive_config, nav_config,
-                 on_ready, startup_timeout_s: float, runlog=None):
-        super().__init__(name="hil vehicle (deploy.drive)", daemon=True)
-        self.bridge_spec, self.lidar_spec = bridge_spec, lidar_spec
-        self.planner, self.tracker, self.goal_rel = planner, tracker, goal_rel
-        self.drive_config, self.nav_config = drive_config, nav_config
-        self.on_ready, self.startup_timeout_s = on_ready, startup_timeout_s
-        self.runlog = runlog
-        self.ready = threading.Event()
-        self.result = None
-        self.error: Optional[BaseException] = None
-        self.bridge = None
-        self.scans = None
-        self.startup_extra_s = 0.0
-        self.ended = threading.Event()
-
-    def end(self) -> None:
-        self.ended.set()
-
-    def run(self) -> None:
-        from deploy.bridge import make_bridge
-        from deploy.drive import drive
-        from deploy.lidar import RPLidarParams, make_scan_source
-
-        try:
-            scan_source = make_scan_source(self.lidar_spec, RPLidarParams(mount_yaw_rad=JETRACER.lidar_mount_yaw_rad))
-            with make_bridge(self.bridge_spec, JETRACER) as bridge, scan_source as scans:
-                self.bridge, self.scans = bridge, scans
-                bridge.wait_ready(self.startup_timeout_s)
-                scans.read_scan(self.startup_timeout_s)
-                self.ready.set()
-                self.on_ready()
-                if not self.ended.is_set():
-                    # its ticks wait on `ended` too: the run's end cuts the last one short
-                    self.result = drive(bridge, scans, self.planner, self.tracker, self.goal_rel, self.drive_config,
-                                        self.nav_config, sleep=self.ended.wait, runlog=self.runlog, stop=self.ended)
-        except BaseException as exc:  # noqa: BLE001 - reported in the result / by the supervisor
-            self.error = exc
-            if not self.ended.is_set():
-                log.error("HIL vehicle side failed: %r", exc)
-
-
-class VehicleProcess:
-    """`smartbsp drive` in a process of its own, on the emulators' ports, for the faults that kill
-    it (SIGKILL: no last stop, no closing of the ports; only the board's watchdog can stop the car).
-    The same interface as VehicleSide, without the planner's record (replans, paths, points)."""
-
-    def __init__(self, bridge_spec: str, lidar_spec: str, planner: str, models: Optional[str], config: HilConfig,
-                 goal_rel, world: World, time_limit_s: float, on_ready):
-        spec = planner_spec(world)
-        self.command = [sys.executable, "-m", "smartbsp.cli", "drive", "--bridge", bridge_spec, "--lidar", lidar_spec,
-                        "--goal", repr(goal_rel[0]), repr(goal_rel[1]), "--planner", planner,
-                        "--tracker", config.tracker, "--speed", repr(config.speed_mps),
-                        "--fov-deg", repr(spec.fov_deg), "--range-m", repr(spec.range_m),
-                        "--goal-tolerance", repr(world.goal_tolerance), "--time-limit", repr(time_limit_s),
-                        "--no-log"]  # it is killed: a run log would be cut off mid-record anyway
-        if models:
-            self.command += ["--models", models]
-        if config.deskew:
-            self.command.append("--deskew")
-        self.on_ready = on_ready
-        self.ready = threading.Event()
-        self.result = None
-        self.error: Optional[BaseException] = None
-        self.bridge = self.scans = None
-        self.killed = False
-        self.startup_extra_s = 30.0  # a fresh interpreter imports onnxruntime, pyserial, python-can...
-        self.proc: Optional[subprocess.Popen] = None
-        self._reader: Optional[threading.Thread] = None
-
-    def start(self) -> None:
-        self.proc = subprocess.Popen(self.command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.PIPE, text=True)
-        self._reader = threading.Thread(target=self._read_log, name="hil drive process log", daemon=True)
-        self._reader.start()
-
-    def _read_log(self) -> None:
-        for line in self.proc.stderr:  # the drive's own log; it says when it starts driving
-            log.debug("drive process: %s", line.rstrip())
-            if not self.ready.is_set() and "driving to" in line:
-                self.ready.set()
-                self.on_ready()
-
-    def is_alive(self) -> bool:
-        return self.proc is not None and self.proc.poll() is None
-
-    def kill(self) -> None:
-        if self.is_alive():
-            self.killed = True  # first: the supervisor must not take the death for the drive ending on its own
-            self.proc.send_signal(signal.SIGKILL)
-            log.info("HIL: drive process %d killed with SIGKILL", self.proc.pid)
-
-    def end(self) -> None:
-        if self.is_alive():
-            self.proc.send_signal(signal.SIGTERM)  # `smartbsp drive` stops the car and exits
-
-    def join(self, timeout: float) -> None:
-        if self.proc is None:
-            return
-        try:
-            self.proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-        if self._reader is not None:
-            self._reader.join(1.0)
-
-
-class _FaultRig:
-    """What the fault campaign acts on and watches: the emulators' fault hooks, the twin, the
-    vehicle side. Called from the physics thread."""
-
-    def __init__(self, hw: TwinHardware, emulators: "_Emulators", vehicle):
-        self.hw, self.emulators, self.vehicle = hw, emulators, vehicle
-
-    def board_watchdog_trips(self) -> int:
-        return int(self.emulators.board.watchdog_trips)
-
-    def host_resets_seen(self) -> int:
-        """Board resets the car's bridge noticed (serial: its odometry jumped)."""
-        bridge = self.vehicle.bridge
-        return int(bridge.counters.get("board_resets", 0)) if bridge is not None else 0
-
-    def host_holding(self) -> bool:
-        """The car's bridge is holding it stopped (its last frame was not a drive command)."""
-        bridge = self.vehicle.bridge
-        sent = bridge.last_sent if bridge is not None else None
-        return sent is not None and sent.reason != "command"
-
-    def inject(self, fault: Fault, on: bool) -> None:
-        em, hw, kind, value = self.emulators, self.hw, fault.kind, fault.value
-        motor_link = em.board_link if em.board_link is not None else em.board_bus
-        if kind == "lidar-silent":
-            em.lidar_link.silent = on
-        elif kind == "lidar-unplug":
-            em.lidar_link.unplug() if on else em.lidar_link.replug()
-        elif kind == "lidar-nan":
-            em.lidar.no_returns = on
-        elif kind == "lidar-stale":
-            hw.scans_frozen = on
-        elif kind == "board-silent":
-            em.board.silent = on
-        elif kind == "board-reset":
-            if on:
-                em.board.reset(value)
-        elif kind == "serial-corrupt":
-            em.board_link.corrupt_rate = value if on else 0.0
-        elif kind in ("serial-drop", "can-drop"):
-            motor_link.drop_rate = value if on else 0.0
-        elif kind == "latency":
-            motor_link.latency_s = value if on else 0.0
-        elif kind == "can-bus-off":
-            em.board_bus.bus_off = on
-        elif kind == "kill-drive":
-            if on:
-                self.vehicle.kill()
-        elif kind == "goal-unreachable":
-            if on:
-                hw.block_goal()
-        else:  # pragma: no cover - twin.faults.KINDS and this list go together
-            raise ValueError(f"no injector for fault {kind!r}")
-        log.info("HIL fault %s %s", fault, "injected" if on else "cleared")
-
-
-# ---------------------------------------------------------------------------------------------
-# The emulators
-
-
-def serial_board_emulator(hw: TwinHardware, link, watchdog_s: float):
-    """The twin as the JetRacer's serial board on ``link`` (not started)."""
-    from deploy.emulators import EmulatedJetRacerBoard
-
-    return EmulatedJetRacerBoard(link, hw.board_state, watchdog_s=watchdog_s, on_reset=hw.reset_odometry)
-
-
-def can_board_emulator(hw: TwinHardware, bus, watchdog_s: float):
-    """The twin as the CAN motor controller on the python-can ``bus`` (not started)."""
-    from deploy.emulators import EmulatedCanBoard
-
-    return EmulatedCanBoard(bus, hw.can_state, watchdog_s=watchdog_s)
-
-
-def lidar_emulator(hw: TwinHardware, link, watchdog_s: float):
-    """The twin's LiDAR as an RPLIDAR A1 on ``link`` (not started): its beams, rate and mount,
-    every sample from the latest scan (live)."""
-    from deploy.emulators import EmulatedRPLidar
-
-    lp = hw.twin.lidar.params
-    return EmulatedRPLidar(link, hw.lidar_state, samples_per_rev=lp.beams, rev_hz=lp.rate_hz, watchdog_s=watchdog_s,
-                           mount_yaw_rad=lp.mount_yaw_rad, live=True)
-
-
-class _Emulators:
-    """The emulated board (serial or CAN) and RPLIDAR, started, with the specs the car opens."""
-
-    def __init__(self, hw: TwinHardware, config: HilConfig, seed: int = 0):
-        import tempfile
-
-        from deploy.emulators import FaultyLink, PtyLink
-
-        self.devices: List[Any] = []  # closed in reverse order
-        self.buses: List[Any] = []
-        self.board = None
-        self.board_link = self.board_bus = None  # the motor link's fault hooks (FaultyLink / FaultyBus)
-        # stable port names (like udev's /dev/serial/by-id links), so an unplugged port comes back as itself
-        self._dir = tempfile.TemporaryDirectory(prefix="smartbsp-hil-")
-        try:
-            if config.bridge == "serial":
-                self.board_link = FaultyLink(PtyLink(os.path.join(self._dir.name, "ttyACM0")), seed=seed)
-                self.board = self._add(serial_board_emulator(hw, self.board_link, config.board_watchdog_s))
-                self.bridge_spec = "serial://" + self.board.url
-            else:
-                import can
-
-                from deploy.emulators import SlcanTcpPeer
-                from deploy.emulators.can_board import FaultyBus
-
-                channel = f"smartbsp-hil-{id(self)}-{time.monotonic_ns()}"
-                board_bus = can.Bus(interface="virtual", channel=channel)
-                self.buses.append(board_bus)
-                peer_bus = can.Bus(interface="virtual", channel=channel)
-                self.buses.append(peer_bus)
-                self.board_bus = FaultyBus(board_bus, seed=seed)
-                self.board = self._add(can_board_emulator(hw, self.board_bus, config.board_watchdog_s))
-                peer = self._add(SlcanTcpPeer(peer_bus))
-                self.bridge_spec = "can:slcan:" + peer.url  # a USB-CAN adapter on the loopback
-            self.lidar_link = FaultyLink(PtyLink(os.path.join(self._dir.name, "ttyUSB0")), seed=seed + 1)
-            self.lidar = self._add(lidar_emulator(hw, self.lidar_link, config.lidar_watchdog_s))
-            self.lidar_spec = "rplidar://" + self.lidar.url
-        except BaseException:
-            self.close()
-            raise
-
-    def _add(self, device):
-        self.devices.append(device)
-        return device.start()
-
-    def counters(self) -> Dict[str, int]:
-        board = self.board
-        out = {"lidar_samples": int(self.lidar.samples_sent)}
-        if hasattr(board, "velocity_log"):
-            out["board_commands"] = int(len(board.velocity_log))
-            out["board_watchdog_trips"] = int(board.watchdog_trips)
-        else:
-            out["board_commands"] = int(board.commands)
-            out["board_watchdog_trips"] = int(board.watchdog_trips)
-            out["can_sequence_errors"] = int(board.sequence_errors)
-        return out
-
-    def close(self) -> None:
-        errors = close_devices(self.devices, self.buses)
-        self.devices, self.buses = [], []
-        self._dir.cleanup()
-        if errors:
-            raise HilError(f"HIL emulator failed: {errors[0]}") from errors[0]
-
-
-def close_devices(devices, buses) -> list:
-    """Close the emulated devices (the last opened first), then shut the CAN buses down; every one
-    is closed whatever the others do, and their errors are returned for the caller to report."""
-    errors = []
-    for device in reversed(devices):
-        try:
-            device.close()
-        except Exception as exc:  # noqa: BLE001 - close them all, then report
-            errors.append(exc)
-    for bus in buses:
-        bus.shutdown()
-    return errors
-
-
-# ---------------------------------------------------------------------------------------------
-# One run
-
 
 def _goal_in_start_frame(world: World) -> Tuple[float, float]:
     g = to_child(np.array([world.goal]), world.start)[0]
@@ -731,7 +135,7 @@ def hil_run(world: World, models: Optional[str] = None, planner: str = "smartbsp
     except BaseException:
         twin.close()
         raise
-    rec = _RecordingPlanner(inner, hw, mount, planner_spec(world))
+    rec = RecordingPlanner(inner, hw, mount, planner_spec(world))
     runlog = None
     if log_path is not None:
         runlog = open_run_log(log_path, world, "hil", planner, "jetracer", config.tracker, seed, world_file, mount,
@@ -742,7 +146,7 @@ def hil_run(world: World, models: Optional[str] = None, planner: str = "smartbsp
     failed = True
     try:
         hw.start()
-        emulators = _Emulators(hw, config, seed)
+        emulators = Emulators(hw, config, seed)
         extras.update({"bridge_spec": emulators.bridge_spec, "lidar_spec": emulators.lidar_spec})
         log.info("HIL: vehicle side = smartbsp drive --bridge %s --lidar %s --goal %.2f %.2f --planner %s "
                  "--tracker %s", emulators.bridge_spec, emulators.lidar_spec, goal_rel[0], goal_rel[1], planner,
@@ -759,7 +163,7 @@ def hil_run(world: World, models: Optional[str] = None, planner: str = "smartbsp
                 hw.begin_run, config.startup_timeout_s, runlog)
         extras["drive_process"] = isinstance(vehicle, VehicleProcess)
         if config.faults:
-            hw.campaign = FaultCampaign(config.faults, _FaultRig(hw, emulators, vehicle))
+            hw.campaign = FaultCampaign(config.faults, FaultRig(hw, emulators, vehicle))
         vehicle.start()
         _supervise(hw, vehicle, config, wall_launch)
         extras["startup_s"] = round(hw.wall_start - wall_launch, 3)
@@ -795,7 +199,7 @@ def _supervise(hw: TwinHardware, vehicle: VehicleSide, config: HilConfig, wall_l
         raise HilError(f"HIL twin physics failed: {hw.error!r}") from hw.error
 
 
-def _shut_down(hw: TwinHardware, vehicle: Optional[VehicleSide], emulators: Optional[_Emulators]) -> Dict[str, Any]:
+def _shut_down(hw: TwinHardware, vehicle: Optional[VehicleSide], emulators: Optional[Emulators]) -> Dict[str, Any]:
     """Stop the car and close everything, in order: the drive loop (which commands a stop and closes
     the bridge: its last frames are stops), the twin coming to rest under that stop, the physics
     thread, the emulators, the twin. Returns the final state for the result."""
@@ -828,7 +232,7 @@ def _shut_down(hw: TwinHardware, vehicle: Optional[VehicleSide], emulators: Opti
 
 
 def _result(world, world_file, planner, models, config, seed, hw: TwinHardware, vehicle: VehicleSide,
-            rec: _RecordingPlanner, extras: Dict[str, Any]) -> HilResult:
+            rec: RecordingPlanner, extras: Dict[str, Any]) -> HilResult:
     traj = np.array(hw.trajectory, dtype=np.float64).reshape(-1, 4)
     drive_result = vehicle.result
     x, y, yaw = traj[-1, 1:] if len(traj) else world.start
@@ -874,3 +278,4 @@ def run_hil(world: World, out_dir: str, models: Optional[str] = None, planner: s
     `bridge` picks the motor link ("serial" or "can") unless `config` is given."""
     config = config if config is not None else HilConfig(bridge=bridge)
     return write_hil(hil_run(world, models, planner, config, seed, world_file), out_dir)
+
