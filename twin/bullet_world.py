@@ -4,7 +4,8 @@ from typing import List
 
 import numpy as np
 
-from twin.world import Box, Circle, Polygon, World, triangulate
+from twin.polygon import triangulate
+from twin.world import Box, Circle, Polygon, World
 
 log = logging.getLogger(__name__)
 

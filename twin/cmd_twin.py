@@ -167,8 +167,9 @@ def resolve_world(spec: str, start: Optional[Sequence[float]] = None, goal: Opti
                   skip_unsupported: bool = False) -> Tuple[World, Optional[str]]:
     """(World, file or None) for a world file, a NAME:SEED generator spec, a map_server YAML or a
     Gazebo SDF world (the last two with start and goal given)."""
+    from twin.map_server import load_map_world
     from twin.sdf import is_sdf_path, load_sdf_world
-    from twin.world import WorldError, load_map_world, load_world
+    from twin.world import WorldError, load_world
 
     if not os.path.exists(spec):
         m = _SPEC.match(spec)

@@ -18,19 +18,10 @@ from typing import Callable, Dict, List, Tuple
 import numpy as np
 
 from smartbsp.vehicle import JETRACER
-from twin.world import (
-    Box,
-    Circle,
-    Obstacle,
-    Polygon,
-    SensorOverride,
-    World,
-    _merge_cells,
-    footprint_path_exists,
-    free_path_exists,
-    is_simple_polygon,
-    save_world,
-)
+from twin.geometry import footprint_path_exists, free_path_exists
+from twin.map_server import merge_cells
+from twin.polygon import is_simple_polygon
+from twin.world import Box, Circle, Obstacle, Polygon, SensorOverride, World, save_world
 
 log = logging.getLogger(__name__)
 
@@ -243,7 +234,7 @@ def clutter(rng: np.random.Generator) -> World:
             noise = sum(padded[1 + dy:1 + dy + ny, 1 + dx:1 + dx + nx] for dy in (-1, 0, 1) for dx in (-1, 0, 1)) / 9.0
         occ = noise > np.quantile(noise, 1.0 - fill)
         boxes: List[Obstacle] = []
-        for r0, r1, c0, c1 in _merge_cells(occ):
+        for r0, r1, c0, c1 in merge_cells(occ):
             lo = (x0 + c0 * CLUTTER_CELL_M, y0 + r0 * CLUTTER_CELL_M)
             hi = (x0 + c1 * CLUTTER_CELL_M, y0 + r1 * CLUTTER_CELL_M)
             near = [max(lo[0] - px, 0.0, px - hi[0]) ** 2 + max(lo[1] - py, 0.0, py - hi[1]) ** 2

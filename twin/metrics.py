@@ -8,7 +8,8 @@ from typing import Dict, Sequence
 import numpy as np
 
 from smartbsp.frames import wrap_angle
-from twin.world import WorldGeometry, points_in_polygon
+from twin.geometry import WorldGeometry
+from twin.polygon import points_in_polygon
 
 CURVATURE_SPACING_M = 0.05  # arc-length spacing the driven path is resampled at for its curvature
 

@@ -24,10 +24,11 @@ import numpy as np
 from smartbsp.lidar import LidarParams, filter_to_fov, lidar_for_vehicle, ranges_to_body_points
 from smartbsp.vehicle import VEHICLES, DiffDriveParams, VehicleParams
 from twin.bullet_world import OBSTACLE_HEIGHT_M, build_ground, build_obstacles
+from twin.geometry import WorldGeometry
 from twin.lidar import BulletLidar
 from twin.timing import Timing
 from twin.vehicle import Vehicle, make_vehicle
-from twin.world import World, WorldGeometry
+from twin.world import World
 
 log = logging.getLogger(__name__)
 
@@ -262,7 +263,7 @@ class Twin:
 
     def clearance(self, pose: Optional[Sequence[float]] = None) -> float:
         """Distance from the vehicle's body rectangle to the nearest obstacle (inf in an empty world)."""
-        return self.geometry.polygon_clearance(self.vehicle.footprint(pose))
+        return self.geometry.polygon_clearance(self.vehicle.body_rectangle(pose))
 
     def distance_to_goal(self) -> float:
         x, y, _ = self.pose()

@@ -22,8 +22,8 @@ from smartbsp.vehicle import (
     clamp,
     diffdrive_wheel_speeds,
 )
+from twin.geometry import body_rectangle
 from twin.urdf import asset_path, diffdrive_urdf, jetracer_urdf
-from twin.world import footprint
 
 log = logging.getLogger(__name__)
 
@@ -97,10 +97,10 @@ class BulletVehicle:
         v_body = rot.T @ v_origin
         return float(v_body[0]), float(v_body[1]), float(ang[2])
 
-    def footprint(self, pose: Optional[Sequence[float]] = None) -> np.ndarray:
+    def body_rectangle(self, pose: Optional[Sequence[float]] = None) -> np.ndarray:
         """World corners [4, 2] of the body rectangle (for clearance)."""
         p = self.pose() if pose is None else pose
-        return footprint(p, self.params.length_m, self.params.width_m, self.params.body_center_x_m)
+        return body_rectangle(p, self.params.length_m, self.params.width_m, self.params.body_center_x_m)
 
     def apply(self, dt: float) -> None:
         """Advance the rate limits by dt and send the motor commands; call before each physics step."""

@@ -17,9 +17,10 @@ from smartbsp.lidar import LidarParams, lidar_for_vehicle
 from smartbsp.vehicle import JETRACER
 from twin.closed_loop import ClosedLoopConfig, run_closed_loop
 from twin.generators import shipped_world_path
+from twin.geometry import WorldGeometry, body_rectangle
 from twin.metrics import footprint_clearances, mean_abs_curvature, path_length
 from twin.outcome import RESULT_KEYS
-from twin.world import Box, WorldGeometry, footprint, load_world, world_from_dict
+from twin.world import Box, load_world, world_from_dict
 
 pytest.importorskip("pybullet")
 
@@ -175,7 +176,7 @@ def test_batched_footprint_clearance_matches_the_polygon_clearance():
     xmin, ymin, xmax, ymax = world.bounds(0.3)
     poses = np.c_[rng.uniform(xmin, xmax, 400), rng.uniform(ymin, ymax, 400), rng.uniform(-math.pi, math.pi, 400)]
     fast = footprint_clearances(geom, poses, JETRACER.length_m, JETRACER.width_m, JETRACER.body_center_x_m)
-    slow = [geom.polygon_clearance(footprint(p, JETRACER.length_m, JETRACER.width_m, JETRACER.body_center_x_m))
+    slow = [geom.polygon_clearance(body_rectangle(p, JETRACER.length_m, JETRACER.width_m, JETRACER.body_center_x_m))
             for p in poses]
     np.testing.assert_allclose(fast, slow, atol=1e-9)
     assert (fast == 0).sum() > 10 and (fast > 0).sum() > 10

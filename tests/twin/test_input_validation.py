@@ -11,6 +11,7 @@ from cli_testing import assert_refused, errors_of
 
 from smartbsp.cli import main
 from twin import world as W
+from twin.map_server import load_map_world
 
 SMALL = {"name": "small", "start": [0.0, 0.0, 0.0], "goal": [1.5, 0.0], "goal_tolerance": 0.3, "time_limit": 5.0,
          "obstacles": [{"type": "circle", "center": [5.0, 3.0], "radius": 0.2}]}
@@ -151,7 +152,7 @@ def test_map_world_flags(tmp_path, monkeypatch, caplog, capsys, flags, fragment)
         caplog.clear()
         assert_refused(caplog, capsys, [*command, yaml_name, *flags], fragment)
     with pytest.raises(W.WorldError, match=r"goal tolerance \(--goal-tolerance\): must be > 0"):
-        W.load_map_world(yaml_name, (0, 0, 0), (0.1, 0.1), goal_tolerance=-1)
+        load_map_world(yaml_name, (0, 0, 0), (0.1, 0.1), goal_tolerance=-1)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -73,7 +73,7 @@ def test_golden_scan_matches_analytic_distances(client, mount_yaw):
     assert np.sum(np.isfinite(ranges) != np.isfinite(expected)) <= 2
     # in the body frame the points lie on the obstacles whatever the mount yaw
     pts_world = to_parent(ranges_to_body_points(ranges, params), POSE)
-    from twin.world import WorldGeometry
+    from twin.geometry import WorldGeometry
 
     assert np.max(WorldGeometry(WORLD).distance(pts_world)) < TOL_M
 

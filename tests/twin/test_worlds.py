@@ -20,20 +20,10 @@ from twin.generators import (
     scenario2_paper,
     shipped_world_path,
 )
-from twin.world import (
-    Box,
-    Circle,
-    Polygon,
-    World,
-    WorldError,
-    WorldGeometry,
-    footprint_path_exists,
-    free_path_exists,
-    load_map_world,
-    load_world,
-    triangulate,
-    world_from_dict,
-)
+from twin.geometry import WorldGeometry, footprint_path_exists, free_path_exists
+from twin.map_server import load_map_world
+from twin.polygon import triangulate
+from twin.world import Box, Circle, Polygon, World, WorldError, load_world, world_from_dict
 
 VALID = {"name": "wall", "start": [0.0, 0.0, 0.0], "goal": [20.0, 0.0], "goal_tolerance": 0.5,
          "time_limit": 120.0,

@@ -1,0 +1,135 @@
+"""Geometry on a World (numpy, no pybullet): obstacle distances and clearance (`WorldGeometry`),
+a vehicle's body rectangle at a pose, and whether start and goal are connected (`free_path_exists`,
+`footprint_path_exists`, the generators' solvability check)."""
+import math
+from typing import Sequence
+
+import numpy as np
+
+from twin.polygon import point_segment_distance, points_in_polygon, segments_cross
+from twin.world import Circle, World
+
+
+class WorldGeometry:
+    """Obstacle geometry of a World packed into arrays, for distances and clearance (no pybullet)."""
+
+    def __init__(self, world: World):
+        circles = [o for o in world.obstacles if isinstance(o, Circle)]
+        self.circle_centers = np.array([c.center for c in circles], dtype=np.float64).reshape(-1, 2)
+        self.circle_radii = np.array([c.radius for c in circles], dtype=np.float64)
+        self.polygons = [o.outline() for o in world.obstacles if not isinstance(o, Circle)]
+        if self.polygons:
+            self.edge_a = np.concatenate(self.polygons)
+            self.edge_b = np.concatenate([np.roll(p, -1, axis=0) for p in self.polygons])
+        else:
+            self.edge_a = self.edge_b = np.zeros((0, 2))
+
+    def inside_any(self, points: np.ndarray) -> np.ndarray:
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        out = np.zeros(len(p), dtype=bool)
+        if len(self.circle_radii):
+            d = np.hypot(*(p[:, None, :] - self.circle_centers[None]).transpose(2, 0, 1))
+            out |= np.any(d <= self.circle_radii[None], axis=1)
+        for poly in self.polygons:
+            out |= points_in_polygon(p, poly)
+        return out
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance [N] from each point to the nearest obstacle surface; 0 inside an obstacle."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        best = np.full(len(p), np.inf)
+        if len(self.circle_radii):
+            d = np.hypot(*(p[:, None, :] - self.circle_centers[None]).transpose(2, 0, 1)) - self.circle_radii[None]
+            best = np.minimum(best, d.min(axis=1))
+        if len(self.edge_a):
+            best = np.minimum(best, point_segment_distance(p, self.edge_a, self.edge_b).min(axis=1))
+        best[self.inside_any(p)] = 0.0
+        return np.maximum(best, 0.0)
+
+    def polygon_clearance(self, shape: np.ndarray) -> float:
+        """Distance from a simple polygon (e.g. the car's `body_rectangle` [4,2]) to the nearest obstacle;
+        0 when they touch or overlap; inf in an empty world."""
+        shape = np.asarray(shape, dtype=np.float64)
+        sa, sb = shape, np.roll(shape, -1, axis=0)
+        best = np.inf
+        if len(self.circle_radii):
+            d = point_segment_distance(self.circle_centers, sa, sb).min(axis=1) - self.circle_radii
+            d[points_in_polygon(self.circle_centers, shape)] = 0.0
+            best = min(best, float(np.maximum(d, 0.0).min()))
+        if len(self.edge_a):
+            if (np.any(segments_cross(sa, sb, self.edge_a, self.edge_b))
+                    or np.any(points_in_polygon(self.edge_a, shape))
+                    or any(np.any(points_in_polygon(shape, poly)) for poly in self.polygons)):
+                return 0.0
+            d1 = point_segment_distance(shape, self.edge_a, self.edge_b).min()
+            d2 = point_segment_distance(self.edge_a, sa, sb).min()
+            best = min(best, float(d1), float(d2))
+        return best
+
+
+def body_rectangle(pose: Sequence[float], length: float, width: float, center_x: float = 0.0) -> np.ndarray:
+    """World corners [4, 2] (CCW) of a rectangular body whose centre is `center_x` ahead of the pose."""
+    x, y, yaw = pose[0], pose[1], pose[2]
+    hx, hy = length / 2.0, width / 2.0
+    local = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]]) + np.array([center_x, 0.0])
+    c, s = math.cos(yaw), math.sin(yaw)
+    return local @ np.array([[c, s], [-s, c]]) + np.array([x, y])
+
+
+def free_path_exists(world: World, clearance_m: float, resolution_m: float = 0.05,
+                     margin_m: float = 2.0) -> bool:
+    """Whether start and goal are connected through cells at least `clearance_m` from any obstacle
+    (an 8-connected grid flood fill over the world's bounds plus `margin_m`)."""
+    xmin, ymin, xmax, ymax = world.bounds(margin_m)
+    xs = np.arange(xmin, xmax + resolution_m, resolution_m)
+    ys = np.arange(ymin, ymax + resolution_m, resolution_m)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    geom = WorldGeometry(world)
+    pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    free = np.empty(len(pts), dtype=bool)
+    for i in range(0, len(pts), 4096):  # bounded memory for big worlds
+        free[i:i + 4096] = geom.distance(pts[i:i + 4096]) >= clearance_m
+    return _start_and_goal_connected(free.reshape(gx.shape), world, (xmin, ymin), resolution_m)
+
+
+def footprint_path_exists(world: World, clearance_m: float, resolution_m: float = 0.05,
+                          margin_m: float = 1.0) -> bool:
+    """Whether start and goal are connected on an occupancy grid of the world (cells whose centre
+    lies inside an obstacle) inflated by `clearance_m`: free cells are at least clearance_m +
+    resolution_m from every occupied cell centre (the extra cell keeps it conservative), found by
+    a Euclidean distance transform and an 8-connected labelling. Much faster than
+    `free_path_exists` on worlds of many obstacles; used by the generators of docs/worlds.md."""
+    from scipy import ndimage
+
+    xmin, ymin, xmax, ymax = world.bounds(margin_m)
+    xs = np.arange(xmin, xmax + resolution_m, resolution_m)
+    ys = np.arange(ymin, ymax + resolution_m, resolution_m)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    occupied = np.zeros(gx.shape, dtype=bool)
+    for o in world.obstacles:  # each obstacle tests only the cells of its bounding box
+        lo, hi = (np.asarray(o.center) - o.radius, np.asarray(o.center) + o.radius) if isinstance(o, Circle) \
+            else (o.outline().min(axis=0), o.outline().max(axis=0))
+        i0, j0 = np.maximum(np.floor((lo - (xmin, ymin)) / resolution_m).astype(int), 0)
+        i1, j1 = np.minimum(np.ceil((hi - (xmin, ymin)) / resolution_m).astype(int) + 1, gx.shape)
+        sub = np.stack([gx[i0:i1, j0:j1].ravel(), gy[i0:i1, j0:j1].ravel()], axis=1)
+        if isinstance(o, Circle):
+            inside = np.hypot(sub[:, 0] - o.center[0], sub[:, 1] - o.center[1]) <= o.radius
+        else:
+            inside = points_in_polygon(sub, o.outline())
+        occupied[i0:i1, j0:j1] |= inside.reshape(i1 - i0, j1 - j0)
+    free = ndimage.distance_transform_edt(~occupied, sampling=resolution_m) >= clearance_m + resolution_m
+    return _start_and_goal_connected(free, world, (xmin, ymin), resolution_m)
+
+
+def _start_and_goal_connected(free: np.ndarray, world: World, origin, resolution_m: float) -> bool:
+    """Whether the world's start and goal lie in one 8-connected region of free grid cells."""
+    from scipy import ndimage
+
+    def cell(p):
+        return (int(round((p[0] - origin[0]) / resolution_m)), int(round((p[1] - origin[1]) / resolution_m)))
+
+    s, g = cell(world.start), cell(world.goal)
+    if not free[s] or not free[g]:
+        return False
+    labels, _ = ndimage.label(free, structure=np.ones((3, 3), dtype=int))
+    return bool(labels[s] == labels[g])
