@@ -138,7 +138,7 @@ def test_inflation_footprint_against_brute_force():
     inflated = PathSet(SPEC, inflation=0.1)
     base = PathSet(SPEC)
     assert (inflated.footprint >= base.footprint).all() and inflated.footprint.sum() > base.footprint.sum()
-    centres = SPEC.cell_centers().reshape(-1, 2)
+    decided = {True: 0, False: 0}  # cells the brute force decides, touched or not
     for idx in (0, 312, 624, 100):
         # a cell is touched when some sample lies within 0.1 m of a dense sampling of the cell
         rr, tt = np.meshgrid(np.linspace(0, 1, 60), np.linspace(0, 1, 60))
@@ -150,9 +150,12 @@ def test_inflation_footprint_against_brute_force():
             d = np.min(np.linalg.norm(inflated.points[idx][:, None] - pts[None], axis=-1))
             if d < 0.09:
                 assert inflated.footprint[idx, cell]
+                decided[True] += 1
             elif d > 0.12:
                 assert not inflated.footprint[idx, cell]
-    assert centres.shape == (25, 2)
+                decided[False] += 1
+    # the check decided most of the 4 x 25 cells, both ways (not only cells in the 0.09-0.12 m band)
+    assert decided[True] >= 10 and decided[False] >= 10 and sum(decided.values()) >= 80, decided
     with pytest.raises(ValueError):
         PathSet(SPEC, inflation=-1)
 

@@ -92,7 +92,7 @@ def test_result_json_has_every_design_key_with_its_type_and_a_png(cli_run):
     for key in RESULT_KEYS:
         assert key in data, key
     assert isinstance(data["reached"], bool) and isinstance(data["collided"], bool)
-    assert data["outcome"] in ("reached", "collision", "timeout", "stuck")
+    assert (data["outcome"], data["reached"], data["collided"]) == ("reached", True, False)  # car_test1_seed0
     for key in ("sim_time_s", "path_length_m", "min_clearance_m", "mean_abs_curvature", "real_time_factor"):
         assert isinstance(data[key], float) and data[key] >= 0.0, key
     for key in ("replans", "fallbacks", "safety_stops", "blocked"):

@@ -114,7 +114,9 @@ def test_a_goal_that_becomes_unreachable_stops_the_car_short_of_the_obstacle():
     # the post (the goal tolerance + 0.25 m round the goal) is in the run's world; the car never touched it
     post = [o for o in result.run.world_data.obstacles if hasattr(o, "radius")]
     assert len(post) == 1 and post[0].radius == pytest.approx(world["goal_tolerance"] + 0.25)
-    assert data["outcome"] in ("stuck", "timeout") and not data["collided"] and data["min_clearance_m"] > 0.0
+    # the stuck rule (3 s without progress) ends it, well before the 9 s cap: the goal cannot be reached
+    assert data["outcome"] == "stuck" and data["sim_time_s"] < 9.0
+    assert not data["collided"] and data["min_clearance_m"] > 0.0
     assert data["final_distance_m"] > world["goal_tolerance"]
     assert_ended_stopped(data)
 
