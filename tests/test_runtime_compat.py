@@ -41,7 +41,7 @@ from deploy.runlog import RunLog, read_log
 other_log = os.environ.get("SMOKE_REPLAY")  # a log another interpreter wrote, replayed here
 log_path = os.environ["SMOKE_LOG"]
 with RunLog(log_path, run={"command": "smoke"}) as runlog:
-    logged_nav = Navigator(runlog.watch(planner), PurePursuitTracker(), (5.0, 0.0))
+    logged_nav = Navigator(runlog.watch(Planner(actors)), PurePursuitTracker(), (5.0, 0.0))  # fresh, as replay
     runlog.tick((0.0, 0.0, 0.0), logged_nav.update((0.0, 0.0, 0.0), 0.02, points), logged_nav, points)
 contents = read_log(log_path)
 frames = FrameDecoder().feed(b"\x00garbage" + encode_velocity(0.3, 0.0, 0.5))
@@ -52,7 +52,7 @@ print(json.dumps({
     "probs": probs.tolist(), "source": plan.source, "ok": plan.ok, "speed": cmd.speed,
     "frames": len(frames), "samples": len(samples),
     "log": sorted({m.topic for m in contents.messages}), "log_complete": contents.complete,
-    "log_source": contents.topic("/planner/cycle")[0].data["source"],
+    "log_source": contents.topic("/planner/cycle")[0].data["source"], "nav_source": logged_nav.plan.source,
     "replay_differing": len(replay(other_log or log_path).differing),
 }))
 '''
@@ -79,7 +79,8 @@ def test_runtime_imports_no_torch_scipy_or_onnx(here):
     assert here["heavy"] == []
     assert here["ok"] and here["source"] in ("actor", "fallback_target") and here["speed"] > 0
     assert here["frames"] == 1 and here["samples"] == 8
-    assert here["log_complete"] and here["log_source"] == here["source"] and here["replay_differing"] == 0
+    # the navigator aims at its route's point, not the goal: its plan, not the direct call's, is logged
+    assert here["log_complete"] and here["log_source"] == here["nav_source"] and here["replay_differing"] == 0
     assert {"/tf", "/scan", "/planner/cycle", "/cmd"} <= set(here["log"])
 
 
