@@ -113,7 +113,7 @@ def run(args) -> int:
         raise InputError(f"--lidar-mount: X and Y must be within {MAX_MOUNT_OFFSET_M:g} m of the rear axle, "
                          f"got {mount[0]:g} {mount[1]:g}")
     try:
-        nav = navigator_config(JETRACER, mount[:2], args.goal_tolerance, args.replan_fraction)
+        nav = navigator_config(JETRACER, mount[:2], args.goal_tolerance, args.replan_fraction, real_time=True)
         config = DriveConfig(time_limit_s=args.time_limit, lidar_offset_m=(mount[0], mount[1]), deskew=args.deskew)
         lidar_params = RPLidarParams(mount_yaw_rad=math.radians(mount[2]),
                                      reconnect_timeout_s=args.lidar_reconnect_timeout)

@@ -225,7 +225,8 @@ class PlannerNode:
                 self.runlog = self._open_runlog(self.lidar_mount[0][:2])
             planner, tracker = self.stack
             self.nav = Navigator(planner, tracker, self.goal_odom, navigator_config(
-                JETRACER, self.lidar_mount[0][:2], self.params.goal_tolerance, self.params.replan_fraction))
+                JETRACER, self.lidar_mount[0][:2], self.params.goal_tolerance, self.params.replan_fraction,
+                real_time=True))
         cmd = self.nav.update(pose, dt, points, scan_pose)
         if self.runlog is not None:
             self.runlog.tick(pose, cmd, self.nav, points, scan_pose, status={"state": self.state})

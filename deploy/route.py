@@ -10,11 +10,13 @@ free). Cells within the vehicle's half width (plus margin) of a marked cell cost
 per step rather than being forbidden, so that a route exists even when the car stands close to an
 obstacle; marked cells are forbidden; a band `soft_m` beyond costs `soft_cost`, which keeps the
 route in the middle of gaps. The planner is then given the point `lookahead_m` along the route
-instead of the goal. The goal itself still decides arrival. docs/planner.md, "Route", has the
-rule and its limits (odometry drift smears the map; a moved obstacle stays marked).
+instead of the goal. The goal itself still decides arrival. On the car the search runs in a thread
+of its own (`background`), so that the drive loop never waits for it. docs/planner.md, "Route",
+has the rule and its limits (odometry drift smears the map; a moved obstacle stays marked).
 """
 import heapq
 import math
+import threading
 from dataclasses import dataclass
 from typing import List, Optional, Sequence, Tuple
 
@@ -37,6 +39,9 @@ class RouteConfig:
     # bound on one search's work (cells taken from the queue); past it, the route to the cell
     # nearest the goal so far. Each costs about 2 us here, 4-8 on a Jetson Nano (docs/benchmarks.md)
     max_expansions: int = 6000
+    # search in a thread of its own, the route applied when it is done (the car: its drive loop must
+    # not wait for a search); off in the twin, whose runs must be the same for a seed
+    background: bool = False
 
     def __post_init__(self):
         for name in ("cell_m", "max_range_m", "lookahead_m", "period_s"):
@@ -68,6 +73,8 @@ class RouteMap:
         self._costs: Optional[List[float]] = None  # per cell, flat; None: the map changed since
         self.route: Optional[np.ndarray] = None  # [K, 2] the latest route, car to goal (cell centres)
         self._route_time = -math.inf
+        self._worker: Optional[threading.Thread] = None
+        self._found: List[Optional[np.ndarray]] = []  # a background search's route, until taken
 
     def cell(self, xy) -> Tuple[int, int]:
         """The cell of a point, clamped to the map."""
@@ -101,10 +108,18 @@ class RouteMap:
         is searched again every `period_s` (on the map as it is then): between searches the local
         planner's own collisions deal with what the map gained."""
         c = self.config
-        if time_s - self._route_time >= c.period_s:
+        if self._found:
+            self.route = self._found.pop()
+        if time_s - self._route_time >= c.period_s and (self._worker is None or not self._worker.is_alive()):
             if self._costs is None:
                 self._costs = self._cell_costs()
-            self.route = self._search(self.cell(xy), self.cell(self.goal))
+            if c.background:
+                costs, start, goal = self._costs, self.cell(xy), self.cell(self.goal)  # the thread's own copies
+                self._worker = threading.Thread(target=lambda: self._found.append(self._search(start, goal, costs)),
+                                                name="route-search", daemon=True)
+                self._worker.start()
+            else:
+                self.route = self._search(self.cell(xy), self.cell(self.goal))
             self._route_time = time_s
         if self.route is None:
             return None
@@ -119,11 +134,13 @@ class RouteMap:
         f = (c.lookahead_m - run[j - 1]) / (run[j] - run[j - 1])
         return ahead[j - 1] + f * (ahead[j] - ahead[j - 1])
 
-    def _search(self, start: Tuple[int, int], goal: Tuple[int, int]) -> Optional[np.ndarray]:
+    def _search(self, start: Tuple[int, int], goal: Tuple[int, int],
+                costs: Optional[List[float]] = None) -> Optional[np.ndarray]:
         """A* over the cells, 8-connected (no corner cutting past a marked cell), step cost = length x
         the cost of the cell stepped onto, octile heuristic; None when the goal cannot be reached.
-        After `max_expansions` cells, the route to the cell nearest the goal among those expanded."""
-        costs = self._costs
+        After `max_expansions` cells, the route to the cell nearest the goal among those expanded.
+        `costs`: the cell costs to search (default the map's; a new map replaces, never edits, them)."""
+        costs = self._costs if costs is None else costs
         width = self.shape[1] + 2  # the padded map's row length; cells are numbered flat
         steps = [(di * width + dj, math.hypot(di, dj), di * width if di and dj else 0, dj if di and dj else 0)
                  for di, dj, _ in _STEPS]

@@ -113,10 +113,11 @@ def tracker_name(tracker) -> str:
 
 def navigator_config(vehicle, lidar_xy: Sequence[float], goal_tolerance_m: float,
                      replan_fraction: float = NavigatorConfig.replan_fraction,
-                     lidar: Optional[LidarParams] = None) -> NavigatorConfig:
+                     lidar: Optional[LidarParams] = None, real_time: bool = False) -> NavigatorConfig:
     """The navigator for `vehicle` with its LiDAR at `lidar_xy` in the body frame: planning from the
     LiDAR's position, backing up behind the vehicle's own rear, onto ground inside the field of view
-    of `lidar` (default: the vehicle's own LiDAR model and mount)."""
+    of `lidar` (default: the vehicle's own LiDAR model and mount). `real_time`: a drive loop on a
+    clock (the car, HIL, ROS) searches its route in the background (deploy.route)."""
     lidar = lidar if lidar is not None else lidar_for_vehicle(vehicle)
     car = isinstance(vehicle, VehicleParams)
     recovery = RecoveryConfig(rear_x_m=vehicle.body_center_x_m - vehicle.length_m / 2.0,
@@ -128,4 +129,4 @@ def navigator_config(vehicle, lidar_xy: Sequence[float], goal_tolerance_m: float
                            planning_origin_m=(float(lidar_xy[0]), float(lidar_xy[1])),
                            steering=vehicle.steering, view_yaw_rad=lidar.mount_yaw_rad,
                            view_fov_rad=min(lidar.fov_rad, 2.0 * math.pi), recovery=recovery,
-                           route=RouteConfig(clearance_m=vehicle.width_m / 2.0 + ROUTE_MARGIN_M))
+                           route=RouteConfig(clearance_m=vehicle.width_m / 2.0 + ROUTE_MARGIN_M, background=real_time))

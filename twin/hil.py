@@ -159,7 +159,7 @@ def hil_run(world: World, models: Optional[str] = None, planner: str = "smartbsp
                 emulators.bridge_spec, emulators.lidar_spec, rec, tracker, goal_rel,
                 DriveConfig(time_limit_s=hw.limit_s + 30.0, ready_timeout_s=config.startup_timeout_s,
                             lidar_offset_m=mount, deskew=config.deskew),
-                navigator_config(JETRACER, mount, world.goal_tolerance),
+                navigator_config(JETRACER, mount, world.goal_tolerance, real_time=True),
                 hw.begin_run, config.startup_timeout_s, runlog)
         extras["drive_process"] = isinstance(vehicle, VehicleProcess)
         if config.faults:

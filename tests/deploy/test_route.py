@@ -99,3 +99,20 @@ def test_a_search_out_of_work_heads_for_the_cell_nearest_the_goal():
     full.occupied = m.occupied
     full._costs = full._cell_costs()
     np.testing.assert_allclose(full._search(full.cell((0.0, 0.0)), full.cell((4.0, 0.0)))[-1], (4.0, 0.0), atol=1e-9)
+
+
+def test_a_background_search_gives_the_same_route_once_it_is_done():
+    """On the car the search runs in a thread: the first call has no route yet (None: the planner
+    aims at the goal), a call after the thread is done has the route the search in the loop finds."""
+    rng = np.random.default_rng(4)
+    points = rng.uniform((0.5, -1.5), (4.5, 1.5), (80, 2))
+    here = RouteMap(RouteConfig(), (0.0, 0.0), (5.0, 0.0))
+    here.add(points, (0.0, 0.0))
+    expected = here.waypoint((0.0, 0.0), 0.0)
+    behind = RouteMap(RouteConfig(background=True), (0.0, 0.0), (5.0, 0.0))
+    behind.add(points, (0.0, 0.0))
+    first = behind.waypoint((0.0, 0.0), 0.0)
+    behind._worker.join(timeout=30.0)
+    assert first is None and not behind._worker.is_alive()
+    np.testing.assert_array_equal(behind.waypoint((0.0, 0.0), 0.1), expected)
+    np.testing.assert_array_equal(behind.route, here.route)
