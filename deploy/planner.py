@@ -88,8 +88,10 @@ class Plan:
 
     ok: bool
     source: str  # one of SOURCES
-    actor: int  # the actor nearest the goal (-1 for a direct path)
-    target_sector: int  # the actor whose path was taken (-1 for a direct path)
+    # the actor nearest the goal (Planner.nearest_actor_to; -1 for a direct path); logged as "actor"
+    nearest_actor: int
+    # the actor (the target) whose path was taken (-1 for a direct path); logged as "target_sector"
+    chosen_actor: int
     control_points: np.ndarray  # [R+1, 2] (6 on the paper's grid)
     path: np.ndarray  # [samples, 2] planning frame
     cost: dict  # dist, curv, obs, total
@@ -232,7 +234,7 @@ class Planner:
             return None
         return over
 
-    def nearest_actor(self, goal_body) -> int:
+    def nearest_actor_to(self, goal_body) -> int:
         """The actor whose normalized target is nearest the goal's direction (clamped to the fov)."""
         spec = self.config.spec
         half = spec.half_fov_rad
@@ -353,7 +355,7 @@ class Planner:
         """Algorithm 1 with the paper's persistent temporary target (docs/planner.md): the normalized
         target's path if free; else the temporary target, kept across replans on its side of the
         normalized target until the normalized target's path is free again. `hits`: `_unit_hits`."""
-        nearest = self.nearest_actor(goal_body)
+        nearest = self.nearest_actor_to(goal_body)
         cells_decide = self._swept is None
         occupied = grid.reshape(-1) < 0.5 if cells_decide else np.zeros(self.config.spec.cells, dtype=bool)
         if ((occupied & self._on_every_path).any() or (hits is not None and hits.all())) and (

@@ -180,7 +180,7 @@ def replay(path, models: Optional[str] = None, exact: bool = False, providers=No
             raise InputError(f"{contents.path}: /planner/cycle {d.get('cycle')} is malformed ({exc!r})") from None
         # in order, with one planner: its temporary target carries over from cycle to cycle as it did
         plan = planner.plan(points, goal, remembered) if len(remembered) else planner.plan(points, goal)
-        replayed = _decision(plan.source, plan.target_sector, plan.control_points, plan.cost, plan.grid,
+        replayed = _decision(plan.source, plan.chosen_actor, plan.control_points, plan.cost, plan.grid,
                              plan.safety_stop, plan.ok)
         frame = (float(d["frame"]["x"]), float(d["frame"]["y"]), float(d["frame"]["yaw"]))
         results.append(CycleResult(int(d["cycle"]), (m.log_time - t0) * 1e-9, compare(logged, replayed), logged,

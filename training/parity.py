@@ -222,7 +222,7 @@ def planner_parity(grids: np.ndarray, ref: np.ndarray, runtime, spec: GridSpec, 
         for goal in goals:
             a, b = onnx_planner.plan(points, goal), torch_planner.plan(points, goal)
             plans += 1
-            if (a.source, a.target_sector, a.ok) != (b.source, b.target_sector, b.ok) or not (
+            if (a.source, a.chosen_actor, a.ok) != (b.source, b.chosen_actor, b.ok) or not (
                     np.array_equal(a.control_points, b.control_points) and a.cost == b.cost):
                 if found is None:
                     found = disagreements("planner, 1 grid per call", grid[None], ref[n:n + 1],

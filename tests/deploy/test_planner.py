@@ -59,7 +59,7 @@ def test_default_inflation_blocks_paths_grazing_an_occupied_cell():
 
 def test_nothing_observed_heads_straight_for_goal(planner):
     plan = planner.plan(np.empty((0, 2)), (1.0, 1.0))
-    assert plan.ok and plan.source == "direct" and plan.actor == -1
+    assert plan.ok and plan.source == "direct" and plan.nearest_actor == -1
     direction = plan.path[-1] / np.linalg.norm(plan.path[-1])
     np.testing.assert_allclose(direction, [math.sqrt(0.5)] * 2, atol=1e-12)
     assert np.linalg.norm(plan.path[-1]) == pytest.approx(math.sqrt(2))  # goal inside range: ends on it
@@ -70,12 +70,12 @@ def test_nothing_observed_heads_straight_for_goal(planner):
 
 @pytest.mark.parametrize("goal, actor", [((5, 0), 2), ((1, 1), 0), ((-3, 1), 0), ((1, -0.4), 3), ((0, -4), 4)])
 def test_nearest_actor_by_goal_direction(planner, goal, actor):
-    assert planner.nearest_actor(goal) == actor
+    assert planner.nearest_actor_to(goal) == actor
 
 
 def test_free_actor_path_is_taken(planner):
     plan = planner.plan(CENTRES[0, 3][None], (5.0, 0.0))  # an obstacle far left
-    assert plan.ok and plan.source == "actor" and plan.target_sector == 2
+    assert plan.ok and plan.source == "actor" and plan.chosen_actor == 2
     np.testing.assert_array_equal(plan.path, planner.paths.points[radial_index(2)])
     assert plan.cost["obs"] == 0 and plan.cost["dist"] == pytest.approx(0.0, abs=1e-12)
     assert planner.actors.calls == 1
@@ -88,7 +88,7 @@ def test_collision_switches_to_least_curvature_free_actor(planner):
     free = [k for k in range(5) if not planner.paths.cost_of(grid[None], [radial_index(k)], k)[1][0]]
     assert 2 not in free and free
     expected = min(free, key=lambda k: planner.paths.curv_cost[radial_index(k)])
-    assert plan.ok and plan.source == "fallback_target" and plan.actor == 2 and plan.target_sector == expected
+    assert plan.ok and plan.source == "fallback_target" and plan.nearest_actor == 2 and plan.chosen_actor == expected
     assert plan.cost["obs"] == 0
     assert planner.stats.fallbacks == 1 and planner.stats.by_source["fallback_target"] == 1
 
@@ -120,7 +120,7 @@ def test_a_cell_on_every_path_blocks_without_running_the_actors(actors):
     for goal in [(5.0, 0.0), (1.0, 2.0), (2.0, -3.0)]:
         points = np.concatenate([CENTRES[2, 0][None], CENTRES.reshape(-1, 2)[rng.random(25) < 0.3]])
         plan = planner.plan(points, goal)
-        nearest = planner.nearest_actor(goal)
+        nearest = planner.nearest_actor_to(goal)
         best = planner.paths.optimal(bin_points(points)[None], nearest)
         assert not plan.ok and plan.source == "blocked" and plan.cost["obs"] == 1 and best.collides[0]
         np.testing.assert_array_equal(plan.path, planner.paths.points[best.index[0]])
@@ -133,7 +133,7 @@ def test_nearest_actor_is_the_nearest_sector_centre(planner):
     half = SPEC.half_fov_rad
     for b in bearings:
         want = int(np.argmin(np.abs(SPEC.sector_centers_rad - np.clip(b, -half, half))))
-        assert planner.nearest_actor((math.cos(b), math.sin(b))) == want
+        assert planner.nearest_actor_to((math.cos(b), math.sin(b))) == want
 
 
 def test_exact_planner_alone():
@@ -203,7 +203,7 @@ def test_points_decide_what_is_free_the_cells_what_the_actors_see():
     goal = (5.0, 0.0)
     by_points = Planner(RadialActors()).plan(point, goal)
     by_cells = Planner(RadialActors(), CELLS).plan(point, goal)
-    assert by_points.source == "actor" and by_points.target_sector == 2
+    assert by_points.source == "actor" and by_points.chosen_actor == 2
     assert by_cells.source == "fallback_target"
     np.testing.assert_array_equal(by_points.grid, by_cells.grid)  # the same grid for the actors
     # the exact planner: the least-cost path of those the points leave free
@@ -226,20 +226,20 @@ def test_the_temporary_target_persists_on_its_side_until_the_normalized_target_i
     goal = (5.0, 0.0)
     ahead = CENTRES[2, 3][None]
     first = planner.plan(ahead, goal)
-    k = first.target_sector
+    k = first.chosen_actor
     assert first.source == "fallback_target" and k in (1, 3) and planner.temporary_target == k
     side = k - 2
     there_too = np.concatenate([ahead, CENTRES[k, 3][None]])
     second = planner.plan(there_too, goal)
-    assert second.source == "fallback_target" and second.target_sector == k + side
+    assert second.source == "fallback_target" and second.chosen_actor == k + side
     fresh = Planner(RadialActors(), CELLS).plan(there_too, goal)
-    assert fresh.target_sector == 4 - k  # deciding afresh every cycle: a swing to the other side
+    assert fresh.chosen_actor == 4 - k  # deciding afresh every cycle: a swing to the other side
     assert planner.plan(CENTRES[0, 4][None], goal).source == "actor" and planner.temporary_target is None
     # the side flips only when its own targets are all blocked
     planner.plan(ahead, goal)
     k = planner.temporary_target
     side_blocked = CENTRES[[2, k, k + (k - 2)], [3, 3, 3]]
-    assert planner.plan(side_blocked, goal).target_sector == 4 - k
+    assert planner.plan(side_blocked, goal).chosen_actor == 4 - k
 
 
 def test_the_exact_planner_commits_to_a_side_too():
@@ -247,11 +247,11 @@ def test_the_exact_planner_commits_to_a_side_too():
     goal = (5.0, 0.0)
     wall = CENTRES[[1, 2, 3], [4, 4, 4]]  # rows 1-3 of ring 4: only targets 0 and 4 can be reached
     first = planner.plan(wall, goal)
-    assert first.source == "exact" and first.target_sector == 0 and planner.temporary_target == 0  # a tie: left
+    assert first.source == "exact" and first.chosen_actor == 0 and planner.temporary_target == 0  # a tie: left
     # the way to target 0 gets dearer (ring 1 row 0 blocked): a fresh choice goes right, the car keeps left
     dearer = np.concatenate([wall, CENTRES[0, 1][None]])
-    assert Planner(None, CELLS).plan(dearer, goal).target_sector == 4
-    assert planner.plan(dearer, goal).target_sector == 0
+    assert Planner(None, CELLS).plan(dearer, goal).chosen_actor == 4
+    assert planner.plan(dearer, goal).chosen_actor == 0
 
 
 def test_undrivable_paths_count_as_colliding():

@@ -86,7 +86,7 @@ def test_the_runtime_plans_with_a_7x7_set_and_refuses_another_grid(fine_models):
     # the chosen path is free of the wall's cells: scored by the exact planner's own tables
     bearing = np.arctan2(plan.control_points[2:, 1], plan.control_points[2:, 0])
     rows = np.abs(spec.sector_centers_rad[None, :] - bearing[:, None]).argmin(axis=1)
-    assert not planner.paths.cost_of_choices(plan.grid[None], rows[None], plan.target_sector)[1][0]
+    assert not planner.paths.cost_of_choices(plan.grid[None], rows[None], plan.chosen_actor)[1][0]
     exact = Planner(None, PlannerConfig(spec=spec)).plan(wall, (5.0, 0.0))
     assert exact.ok and exact.source == "exact"
     with pytest.raises(ModelsError, match="configured sensor"):
