@@ -1,20 +1,16 @@
-"""2-D LiDAR geometry in plain numpy: the sensor's parameters, beam angles, scan -> body-frame points.
+"""The LiDAR's figures: a planar scanning sensor's parameters and mount, the presets, a vehicle's LiDAR.
 
 Frames (smartbsp/frames.py, REP 103): x forward, y left, angles counter-clockwise. A scan is an array of
-ranges, one per beam; beam ``i`` points at ``beam_angles(params)[i]`` in the *sensor* frame, which
-sits at ``(mount_x, mount_y)`` in the body frame, rotated by ``mount_yaw``. A range is NaN when the
-beam gave no valid return (nothing within range, closer than the minimum range, or a dropout).
+ranges, one per beam, in the *sensor* frame, which sits at ``(mount_x, mount_y)`` in the body frame,
+rotated by ``mount_yaw``; beams run counter-clockwise from -fov/2.
 
-Plain numpy, nothing imports a simulator: the twin (twin/lidar.py casts the rays and adds the
-noise) and the tests use it. The car's drivers (deploy/lidar/) decode their own sensor's samples.
+Plain data: the car's stack (deploy/stack.py) takes the LiDAR's field of view and mount yaw from
+here, the twin its whole sensor. The twin's scan geometry, ray casting and noise are in twin/lidar.py;
+the car's drivers (deploy/lidar/) decode their own sensor's samples into body-frame points.
 """
 import math
 from dataclasses import dataclass
-from typing import Optional, Sequence, Tuple
-
-import numpy as np
-
-from .frames import compose
+from typing import Optional
 
 
 @dataclass(frozen=True)
@@ -78,51 +74,3 @@ def lidar_for_vehicle(vehicle, base: Optional[LidarParams] = None) -> LidarParam
         base = LIDARS[getattr(vehicle, "lidar_model", RPLIDAR_A1.name)]
     return base.with_mount(vehicle.lidar_mount_x_m, vehicle.lidar_mount_y_m, vehicle.lidar_mount_z_m,
                            vehicle.lidar_mount_yaw_rad)
-
-
-def beam_angles(params: LidarParams) -> np.ndarray:
-    """Beam directions [beams] in the sensor frame (rad, CCW), from -fov/2 upward."""
-    start = -params.fov_rad / 2.0
-    return start + params.angle_increment_rad * np.arange(params.beams, dtype=np.float64)
-
-
-def mount_pose_world(pose: Sequence[float], params: LidarParams) -> Tuple[float, float, float]:
-    """(x, y, yaw) of the sensor in the world for a body pose (x, y, yaw) in the world."""
-    return compose(pose, (params.mount_x_m, params.mount_y_m, params.mount_yaw_rad))
-
-
-def ranges_to_sensor_points(ranges: np.ndarray, params: LidarParams) -> np.ndarray:
-    """Points [beams, 2] in the sensor frame; NaN rows where the range is NaN."""
-    r = np.asarray(ranges, dtype=np.float64)
-    a = beam_angles(params)
-    return np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
-
-
-def ranges_to_body_points(ranges: np.ndarray, params: LidarParams, keep_nan: bool = False) -> np.ndarray:
-    """Scan -> points [N, 2] in the body frame (mount offset and mount yaw applied).
-
-    With keep_nan=False (the default) beams without a return are dropped.
-    """
-    r = np.asarray(ranges, dtype=np.float64)
-    a = beam_angles(params) + params.mount_yaw_rad
-    pts = np.stack([params.mount_x_m + r * np.cos(a), params.mount_y_m + r * np.sin(a)], axis=1)
-    if keep_nan:
-        return pts
-    return pts[np.isfinite(r)]
-
-
-def filter_to_fov(points: np.ndarray, fov_rad: float, range_m: float,
-                  origin: Sequence[float] = (0.0, 0.0)) -> np.ndarray:
-    """Body-frame points [N, 2] within the planner's field of view and range around `origin`.
-
-    Keeps finite points with |bearing| <= fov/2 and distance <= range_m, measured from `origin`
-    (the body origin by default), as the paper's car fed its planner.
-    """
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    d = pts - np.asarray(origin, dtype=np.float64)
-    finite = np.all(np.isfinite(d), axis=1)
-    d_f = np.where(finite[:, None], d, 0.0)
-    dist = np.hypot(d_f[:, 0], d_f[:, 1])
-    bearing = np.arctan2(d_f[:, 1], d_f[:, 0])
-    keep = finite & (dist <= range_m) & (np.abs(bearing) <= fov_rad / 2.0 + 1e-12)
-    return pts[keep]

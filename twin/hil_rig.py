@@ -22,9 +22,9 @@ from deploy.emulators.can_board import CanBoardCommand, CanBoardState
 from deploy.emulators.jetracer_board import BoardCommand
 from deploy.emulators.rplidar import LidarState
 from smartbsp.frames import to_child, wrap_angle
-from smartbsp.lidar import beam_angles
 from smartbsp.vehicle import steer_from_yaw_rate
 from twin.faults import Fault, FaultCampaign
+from twin.lidar import beam_angles
 from twin.outcome import Judge
 from twin.sim import Twin
 from twin.world import World

@@ -15,10 +15,10 @@ from typing import TYPE_CHECKING, List, Optional, Sequence
 import numpy as np
 
 from smartbsp.frames import to_parent
-from smartbsp.lidar import filter_to_fov
 from smartbsp.vehicle import JETRACER
 from twin.closed_loop import planner_spec
 from twin.hil_rig import TwinHardware
+from twin.lidar import filter_to_fov
 from twin.world import World
 
 if TYPE_CHECKING:  # twin.hil imports this module; its config is only read here

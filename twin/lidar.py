@@ -1,12 +1,67 @@
-"""Ray-cast LiDAR for the twin: `rayTestBatch` from the sensor's mount pose (geometry in smartbsp.lidar)."""
+"""The twin's LiDAR: scan geometry (beam angles, ranges -> body-frame points, the planner's field of
+view), `rayTestBatch` ray casting from the sensor's mount pose, and range noise and dropouts.
+
+The sensor's figures are smartbsp.lidar's `LidarParams`; a beam ``i`` points at ``beam_angles(params)[i]``
+in the sensor frame. A range is NaN when the beam gave no valid return (nothing within range, closer
+than the minimum range, or a dropout). Nothing here imports a simulator: the client is injected.
+"""
 import logging
-from typing import Optional, Sequence
+from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
-from smartbsp.lidar import LidarParams, beam_angles, mount_pose_world, ranges_to_body_points
+from smartbsp.frames import compose
+from smartbsp.lidar import LidarParams
 
 log = logging.getLogger(__name__)
+
+
+def beam_angles(params: LidarParams) -> np.ndarray:
+    """Beam directions [beams] in the sensor frame (rad, CCW), from -fov/2 upward."""
+    start = -params.fov_rad / 2.0
+    return start + params.angle_increment_rad * np.arange(params.beams, dtype=np.float64)
+
+
+def mount_pose_world(pose: Sequence[float], params: LidarParams) -> Tuple[float, float, float]:
+    """(x, y, yaw) of the sensor in the world for a body pose (x, y, yaw) in the world."""
+    return compose(pose, (params.mount_x_m, params.mount_y_m, params.mount_yaw_rad))
+
+
+def ranges_to_sensor_points(ranges: np.ndarray, params: LidarParams) -> np.ndarray:
+    """Points [beams, 2] in the sensor frame; NaN rows where the range is NaN."""
+    r = np.asarray(ranges, dtype=np.float64)
+    a = beam_angles(params)
+    return np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
+
+
+def ranges_to_body_points(ranges: np.ndarray, params: LidarParams, keep_nan: bool = False) -> np.ndarray:
+    """Scan -> points [N, 2] in the body frame (mount offset and mount yaw applied).
+
+    With keep_nan=False (the default) beams without a return are dropped.
+    """
+    r = np.asarray(ranges, dtype=np.float64)
+    a = beam_angles(params) + params.mount_yaw_rad
+    pts = np.stack([params.mount_x_m + r * np.cos(a), params.mount_y_m + r * np.sin(a)], axis=1)
+    if keep_nan:
+        return pts
+    return pts[np.isfinite(r)]
+
+
+def filter_to_fov(points: np.ndarray, fov_rad: float, range_m: float,
+                  origin: Sequence[float] = (0.0, 0.0)) -> np.ndarray:
+    """Body-frame points [N, 2] within the planner's field of view and range around `origin`.
+
+    Keeps finite points with |bearing| <= fov/2 and distance <= range_m, measured from `origin`
+    (the body origin by default), as the paper's car fed its planner.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    d = pts - np.asarray(origin, dtype=np.float64)
+    finite = np.all(np.isfinite(d), axis=1)
+    d_f = np.where(finite[:, None], d, 0.0)
+    dist = np.hypot(d_f[:, 0], d_f[:, 1])
+    bearing = np.arctan2(d_f[:, 1], d_f[:, 0])
+    keep = finite & (dist <= range_m) & (np.abs(bearing) <= fov_rad / 2.0 + 1e-12)
+    return pts[keep]
 
 
 def ray_endpoints(pose: Sequence[float], params: LidarParams, z: Optional[float] = None):
@@ -57,7 +112,7 @@ class BulletLidar:
     """A planar LiDAR in an injected PyBullet client.
 
     `scan(pose)` casts `params.beams` rays from the mount pose of a body at (x, y, yaw) and returns
-    ranges [beams] in the sensor's beam order (smartbsp.lidar.beam_angles); NaN where nothing was hit
+    ranges [beams] in the sensor's beam order (beam_angles); NaN where nothing was hit
     within range, closer than min_range, or the beam dropped out. Noise and dropouts come from the
     `rng` passed in (a seeded np.random.Generator); without one the scan is exact. Rays run at the
     mount height, above the car's own collision shapes, so the car never sees itself.

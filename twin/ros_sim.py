@@ -23,8 +23,8 @@ import numpy as np
 
 from deploy.ros import log_to_rosout, quaternion_of_yaw, ranges_for_message
 from smartbsp.frames import to_child, wrap_angle
-from smartbsp.lidar import beam_angles
 from smartbsp.vehicle import steer_from_yaw_rate
+from twin.lidar import beam_angles
 from twin.sim import Twin, TwinConfig
 from twin.world import World
 

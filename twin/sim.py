@@ -21,11 +21,11 @@ from typing import List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from smartbsp.lidar import LidarParams, filter_to_fov, lidar_for_vehicle, ranges_to_body_points
+from smartbsp.lidar import LidarParams, lidar_for_vehicle
 from smartbsp.vehicle import VEHICLES, DiffDriveParams, VehicleParams
 from twin.bullet_world import OBSTACLE_HEIGHT_M, build_ground, build_obstacles
 from twin.geometry import WorldGeometry
-from twin.lidar import BulletLidar
+from twin.lidar import BulletLidar, filter_to_fov, ranges_to_body_points
 from twin.timing import Timing
 from twin.vehicle import Vehicle, make_vehicle
 from twin.world import World

@@ -5,14 +5,15 @@ import numpy as np
 import pytest
 
 from smartbsp.frames import to_child, to_parent
-from smartbsp.lidar import (
-    LidarParams,
+from smartbsp.lidar import LidarParams
+from twin.lidar import (
+    BulletLidar,
     beam_angles,
+    corrupt_ranges,
     filter_to_fov,
     mount_pose_world,
     ranges_to_body_points,
 )
-from twin.lidar import BulletLidar, corrupt_ranges
 from twin.sim import Twin, TwinConfig
 from twin.world import Box, Circle, World
 
