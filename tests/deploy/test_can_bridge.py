@@ -1,13 +1,14 @@
 """The CAN bridge: DBC against bytes written by hand, end to end on python-can's virtual bus
 against the emulated CAN board, and across processes on slcan over socket://127.0.0.1."""
 import itertools
+import math
 import subprocess
 import sys
 import time
 
 import can
 import pytest
-from bridge_testing import drive, wait_until
+from bridge_testing import FakeClock, drive_until, ready, tick, tick_until, wait_until
 
 from deploy.bridge import BridgeDisconnectedError, BridgeParams, BridgeTimeoutError, make_bridge
 from deploy.bridge.can_bridge import CanBridge, load_dbc
@@ -15,6 +16,11 @@ from deploy.emulators import EmulatedCanBoard, SlcanTcpPeer
 from smartbsp.vehicle import JETRACER
 
 FAST = BridgeParams(host_watchdog_s=0.3, status_timeout_s=0.15, reconnect_interval_s=0.05)
+# On a FakeClock (tests/deploy/bridge_testing.py), a frame every 1/64 s: a command is stopped on the
+# 20th period after it (0.3125 s > 0.3 s), the board's last status stale on the 10th (0.156 s > 0.15 s)
+FAKE = BridgeParams(command_period_s=1 / 64, host_watchdog_s=0.3, status_timeout_s=0.15, reconnect_interval_s=0.05)
+WATCHDOG_PERIODS = int(FAKE.host_watchdog_s / FAKE.command_period_s) + 1
+SILENT_PERIODS = int(FAKE.status_timeout_s / FAKE.command_period_s) + 1
 _channels = itertools.count()
 
 
@@ -49,7 +55,14 @@ def test_dbc_messages_cycle_times_and_bytes_by_hand():
 def test_virtual_bus_end_to_end(board, channel):
     with CanBridge("virtual", channel, params=FAST) as bridge:
         bridge.wait_ready(3.0)
-        drive(bridge, 0.2, 0.3, 0.35)
+
+        def steady():
+            cmd, odo = board.command, bridge.odometry
+            return (cmd.speed == pytest.approx(0.2) and cmd.steer == pytest.approx(0.3, abs=1e-4)
+                    and odo.v == pytest.approx(0.2) and odo.yaw_rate == pytest.approx(0.2 * 0.3093 / 0.145, rel=0.01)
+                    and odo.x > 0.01 and odo.yaw > 0.0 and bridge.board_state == "driving")
+
+        drive_until(bridge, 0.2, 0.3, steady, what="the odometry at the commanded speed")
         cmd = board.command
         assert cmd.speed == pytest.approx(0.2) and cmd.steer == pytest.approx(0.3, abs=1e-4)
         odo = bridge.odometry
@@ -64,12 +77,22 @@ def test_virtual_bus_end_to_end(board, channel):
 
 
 def test_clamp_and_host_watchdog(board, channel):
-    with CanBridge("virtual", channel, params=FAST) as bridge:
-        bridge.wait_ready(3.0)
-        drive(bridge, 9.0, -3.0, 0.4)
-        assert board.command.speed == pytest.approx(JETRACER.max_speed_mps)
-        assert board.command.steer == pytest.approx(-JETRACER.max_steer_rad, abs=1e-4)
-        wait_until(lambda: bridge.last_sent.reason == "watchdog", what="host watchdog")
+    clock = FakeClock()
+    with CanBridge("virtual", channel, params=FAKE, clock=clock) as bridge:
+        ready(bridge, clock)
+        # 3 rad/s for 1/64 s a frame: the 0.6 rad limit on the 13th frame
+        ramp = math.ceil(JETRACER.max_steer_rad / (JETRACER.max_steer_rate_radps * FAKE.command_period_s))
+        for _ in range(ramp):
+            bridge.send_command(9.0, -3.0)
+            sent = tick(bridge, clock)
+        assert (sent.reason, sent.speed) == ("command", JETRACER.max_speed_mps)
+        assert sent.steer == pytest.approx(-JETRACER.max_steer_rad)
+        wait_until(lambda: board.command.speed == pytest.approx(JETRACER.max_speed_mps)
+                   and board.command.steer == pytest.approx(-JETRACER.max_steer_rad, abs=1e-4), what="full lock")
+        # the frames since the last command, the loop's last one first
+        after = [sent] + [tick(bridge, clock) for _ in range(WATCHDOG_PERIODS - 1)]
+        assert [s.reason for s in after] == ["command"] * (WATCHDOG_PERIODS - 1) + ["watchdog"]
+        assert bridge.counters["watchdog_stops"] == 1
         wait_until(lambda: board.command.speed == 0.0 and board.command.steer == 0.0, what="stopped")
         assert not board.command.watchdog
 
@@ -97,24 +120,31 @@ def test_board_watchdog_sets_its_fault_bit(channel):
 
 
 def test_silent_board_and_bad_frames(board, channel):
-    with CanBridge("virtual", channel, params=FAST) as bridge, \
+    clock = FakeClock()
+    with CanBridge("virtual", channel, params=FAKE, clock=clock) as bridge, \
             can.Bus(interface="virtual", channel=channel) as noise:
-        bridge.wait_ready(3.0)
+        ready(bridge, clock)
         noise.send(can.Message(arbitration_id=0x101, is_extended_id=False, data=b"\x01"))  # short status
         noise.send(can.Message(arbitration_id=0x555, is_extended_id=False, data=b"\x00" * 8))
         wait_until(lambda: bridge.rx_counters["bad_frame"] == 1 and bridge.rx_counters["unknown_id"] == 1,
                    what="bad frames counted")
         bridge.check()
         board.silent = True
+        sent = []
+        while not sent or sent[-1].reason == "command":
+            bridge.check()
+            bridge.send_command(0.2, 0.0)
+            sent.append(tick(bridge, clock, status=False))
+            assert len(sent) <= SILENT_PERIODS
+        # held on the first frame more than status_timeout_s after the board's last status
+        assert sent[-1].reason == "no_status" and sent[-1].speed == 0.0
+        assert sent[-1].timestamp - bridge.odometry.timestamp == SILENT_PERIODS * FAKE.command_period_s
         with pytest.raises(BridgeTimeoutError, match="can virtual"):
-            end = time.monotonic() + 2.0
-            while time.monotonic() < end:
-                bridge.send_command(0.2, 0.0)
-                bridge.check()
-                time.sleep(0.02)
+            bridge.check()
         wait_until(lambda: board.command.speed == 0.0, what="held stopped")
         board.silent = False
-        bridge.wait_ready(3.0)
+        tick_until(bridge, clock, lambda s: s.reason == "watchdog", status=False, what="the status back")
+        bridge.check()
 
 
 def test_counter_gap_is_reported_by_the_board(board, channel):
@@ -151,9 +181,9 @@ def test_slcan_across_processes(tmp_path):
         port = int(proc.stdout.readline())
         with make_bridge(f"can:slcan:socket://127.0.0.1:{port}", params=FAST) as bridge:
             bridge.wait_ready(5.0)
-            drive(bridge, 0.2, 0.0, 0.3)
-            assert bridge.odometry.v == pytest.approx(0.2)  # the other process echoed our command
-            assert bridge.board_state == "driving"
+            # the other process echoes our command
+            drive_until(bridge, 0.2, 0.0, lambda: bridge.odometry.v == pytest.approx(0.2)
+                        and bridge.board_state == "driving", what="the command echoed")
             bridge.stop()
             wait_until(lambda: bridge.odometry.v == 0.0, what="stop echoed")
             proc.kill()  # the adapter disappears

@@ -10,7 +10,7 @@ import time
 
 import pytest
 import serial
-from bridge_testing import drive, wait_until
+from bridge_testing import FakeClock, drive_until, ready, tick, tick_until, wait_until
 
 from deploy.bridge import (
     BoardCalibration,
@@ -30,6 +30,12 @@ from smartbsp.errors import InputError
 from smartbsp.vehicle import JETRACER, yaw_rate_from_steer
 
 FAST = BridgeParams(host_watchdog_s=0.3, status_timeout_s=0.15, reconnect_interval_s=0.05)
+# On a FakeClock (tests/deploy/bridge_testing.py), one frame every 1/64 s: a command still passes
+# 19 periods after it was sent (0.297 s) and is stopped on the 20th (0.3125 s > 0.3 s); the board's
+# last status still counts 9 periods on (0.141 s) and not on the 10th (0.156 s > 0.15 s)
+FAKE = BridgeParams(command_period_s=1 / 64, host_watchdog_s=0.3, status_timeout_s=0.15, reconnect_interval_s=0.05)
+WATCHDOG_PERIODS = int(FAKE.host_watchdog_s / FAKE.command_period_s) + 1
+SILENT_PERIODS = int(FAKE.status_timeout_s / FAKE.command_period_s) + 1
 L = JETRACER.wheelbase_m
 
 
@@ -50,7 +56,16 @@ def test_commands_reach_the_board_as_bicycle_model_and_odometry_comes_back(any_b
     board = any_board
     with SerialBridge(board.url, params=FAST) as bridge:
         bridge.wait_ready(3.0)
-        drive(bridge, 0.2, 0.3, 0.35)
+
+        def steady():
+            odo = bridge.odometry
+            cmd = board.command
+            return (cmd.vx == pytest.approx(0.2)
+                    and cmd.yaw_rate == pytest.approx(yaw_rate_from_steer(0.2, 0.3, L), abs=1e-3)
+                    and odo.v == pytest.approx(0.2, abs=0.05) and odo.yaw_rate == pytest.approx(cmd.yaw_rate, abs=0.15)
+                    and odo.x > 0.01 and odo.yaw > 0.0)
+
+        drive_until(bridge, 0.2, 0.3, steady, what="the odometry at the commanded speed")
         cmd = board.command
         assert cmd.vx == pytest.approx(0.2)
         assert cmd.vy == 0.0  # never linear x copied into y
@@ -64,26 +79,35 @@ def test_commands_reach_the_board_as_bicycle_model_and_odometry_comes_back(any_b
 
 
 def test_commands_are_clamped_and_steering_is_rate_limited(board):
-    with SerialBridge(board.url, params=FAST) as bridge:
-        bridge.wait_ready(3.0)
-        drive(bridge, 5.0, 2.0, 0.45)
-        assert bridge.counters["clamped"] > 0
-        sent = [s for s in bridge.sent_log if s.reason == "command"]
-        assert max(s.speed for s in sent) == JETRACER.max_speed_mps
-        assert sent[-1].steer == pytest.approx(JETRACER.max_steer_rad)
-        steps = [(b.steer - a.steer, b.timestamp - a.timestamp) for a, b in zip(sent, sent[1:])]
-        assert all(abs(ds) <= JETRACER.max_steer_rate_radps * dt + 1e-9 for ds, dt in steps)
-        assert sent[0].steer < 0.2  # it ramped, did not jump
-        assert board.command.yaw_rate == pytest.approx(
-            yaw_rate_from_steer(JETRACER.max_speed_mps, JETRACER.max_steer_rad, L), abs=1e-3)
+    clock = FakeClock()
+    with SerialBridge(board.url, params=FAKE, clock=clock) as bridge:
+        ready(bridge, clock)
+        sent = []
+        for _ in range(16):
+            bridge.send_command(5.0, 2.0)
+            sent.append(tick(bridge, clock))
+        assert bridge.counters["clamped"] == 16
+        assert all(s.reason == "command" and s.speed == JETRACER.max_speed_mps for s in sent)
+        # 3 rad/s for 1/64 s a frame: 0.047 rad more each frame, the 0.6 rad limit on the 13th
+        step = JETRACER.max_steer_rate_radps * FAKE.command_period_s
+        ramp = math.ceil(JETRACER.max_steer_rad / step)
+        assert [s.steer for s in sent[:ramp - 1]] == pytest.approx([step * (i + 1) for i in range(ramp - 1)])
+        assert [s.steer for s in sent[ramp - 1:]] == pytest.approx([JETRACER.max_steer_rad] * (17 - ramp))
+        want = yaw_rate_from_steer(JETRACER.max_speed_mps, JETRACER.max_steer_rad, L)
+        wait_until(lambda: board.command.yaw_rate == pytest.approx(want, abs=1e-3), what="the board at full lock")
 
 
 def test_host_watchdog_stops_the_car_without_fresh_commands(board):
-    with SerialBridge(board.url, params=FAST) as bridge:
-        bridge.wait_ready(3.0)
-        drive(bridge, 0.2, 0.0, 0.1)
+    clock = FakeClock()
+    with SerialBridge(board.url, params=FAKE, clock=clock) as bridge:
+        ready(bridge, clock)
+        bridge.send_command(0.2, 0.0)
+        sent = [tick(bridge, clock)]
         wait_until(lambda: board.command.vx > 0, what="car moving")
-        wait_until(lambda: bridge.last_sent.reason == "watchdog", what="host watchdog")
+        sent += [tick(bridge, clock) for _ in range(WATCHDOG_PERIODS - 1)]
+        assert [s.reason for s in sent] == ["command"] * (WATCHDOG_PERIODS - 1) + ["watchdog"]
+        assert sent[-2].speed == 0.2 and (sent[-1].speed, sent[-1].steer) == (0.0, 0.0)
+        assert tick(bridge, clock).reason == "watchdog"  # held
         assert bridge.counters["watchdog_stops"] == 1
         wait_until(lambda: board.command.vx == 0.0, what="board stopped")
         assert not board.command.watchdog  # stopped by the host's zeros, not the board's own watchdog
@@ -99,25 +123,35 @@ def test_board_watchdog_stops_wheels_when_the_host_goes_quiet():
 
 
 def test_silent_board_is_reported_and_the_car_held_until_a_fresh_command(board):
-    with SerialBridge(board.url, params=FAST) as bridge:
-        bridge.wait_ready(3.0)
-        drive(bridge, 0.2, 0.0, 0.1)
+    clock = FakeClock()
+    with SerialBridge(board.url, params=FAKE, clock=clock) as bridge:
+        ready(bridge, clock)
+        bridge.send_command(0.2, 0.0)
+        tick(bridge, clock)
+        wait_until(lambda: board.command.vx == pytest.approx(0.2), what="car moving")
         board.silent = True
+        sent = []
+        while not sent or sent[-1].reason == "command":
+            bridge.check()
+            bridge.send_command(0.2, 0.0)  # the planner keeps going...
+            sent.append(tick(bridge, clock, status=False))
+            assert len(sent) <= SILENT_PERIODS
+        # held on the first frame more than status_timeout_s after the board's last status
+        assert sent[-1].reason == "no_status" and (sent[-1].speed, sent[-1].steer) == (0.0, 0.0)
+        assert sent[-1].timestamp - bridge.odometry.timestamp == SILENT_PERIODS * FAKE.command_period_s
         with pytest.raises(BridgeTimeoutError, match=bridge.name):
-            end = time.monotonic() + 2.0
-            while time.monotonic() < end:
-                bridge.send_command(0.2, 0.0)  # the planner keeps going...
-                bridge.check()
-                time.sleep(0.02)
-        wait_until(lambda: board.command.vx == 0.0, what="stop while silent")  # ...the car does not
-        assert bridge.last_sent.reason == "no_status"
+            bridge.check()
+        bridge.send_command(0.2, 0.0)
+        assert tick(bridge, clock, status=False).reason == "no_status"  # ...the car does not
+        wait_until(lambda: board.command.vx == 0.0, what="stop while silent")
         board.silent = False
-        bridge.wait_ready(3.0)
+        tick_until(bridge, clock, lambda s: s.reason == "watchdog", status=False, what="the status back")
         bridge.check()
-        time.sleep(0.06)
-        assert board.command.vx == 0.0  # the old command is not resumed
-        drive(bridge, 0.2, 0.0, 0.1)
-        assert board.command.vx == pytest.approx(0.2)
+        assert [tick(bridge, clock).reason for _ in range(3)] == ["watchdog"] * 3  # the old command is not resumed
+        assert board.command.vx == 0.0
+        bridge.send_command(0.2, 0.0)
+        assert tick(bridge, clock).reason == "command"
+        wait_until(lambda: board.command.vx == pytest.approx(0.2), what="driving again")
         assert bridge.counters["status_timeouts"] == 1
 
 
@@ -126,20 +160,22 @@ def test_a_board_that_comes_back_is_seen_while_the_caller_asks_for_a_stop_on_eve
     bridge must still notice the status come back (it once answered the stop request first and
     skipped its own bookkeeping, so a caller that asked faster than the bridge's 20 ms frame period
     kept the car held for good: seen as HIL's board-reset runs that never drove again)."""
-    with SerialBridge(board.url, params=FAST) as bridge:
-        bridge.wait_ready(3.0)
+    clock = FakeClock()
+    with SerialBridge(board.url, params=FAKE, clock=clock) as bridge:
+        ready(bridge, clock)
         board.silent = True
-        wait_until(lambda: bridge.counters["status_timeouts"] == 1, what="the silence noticed")
+        tick_until(bridge, clock, lambda s: s.reason == "no_status", status=False, what="the silence noticed")
+        assert bridge.counters["status_timeouts"] == 1
         board.silent = False
-        end = time.monotonic() + 2.0
+        end = time.monotonic() + 5.0
         while True:
-            bridge.stop()
+            bridge.stop()  # a stop request before every frame the bridge sends
             try:
                 bridge.check()
                 break
             except BridgeTimeoutError:
                 assert time.monotonic() < end, "the board's status came back but the bridge still reports it silent"
-            time.sleep(0.002)
+            tick(bridge, clock, status=False)
         assert bridge.last_sent.reason == "stop"
 
 
@@ -162,7 +198,7 @@ def test_port_that_disappears_is_reported_retried_and_reconnected(kind, tmp_path
     link = PtyLink(str(tmp_path / "ttyJETRACER")) if kind == "pty" else TcpLink()
     with EmulatedJetRacerBoard(link) as emu, SerialBridge(emu.url, params=FAST) as bridge:
         bridge.wait_ready(3.0)
-        drive(bridge, 0.2, 0.0, 0.1)
+        drive_until(bridge, 0.2, 0.0, lambda: emu.command.vx == pytest.approx(0.2), what="moving")
         link.unplug()
         wait_until(lambda: not bridge.connected, what="disconnect detected")
         with pytest.raises(BridgeDisconnectedError, match=bridge.name):
@@ -174,18 +210,17 @@ def test_port_that_disappears_is_reported_retried_and_reconnected(kind, tmp_path
         bridge.wait_ready(3.0)
         assert bridge.counters["disconnects"] == 1 and bridge.counters["reconnects"] == 1, bridge.counters
         n = len(emu.velocity_log)
-        time.sleep(0.06)
+        wait_until(lambda: len(emu.velocity_log) >= n + 3, what="frames after the reconnect")
         after = list(emu.velocity_log)[n - 1:]
-        assert after and all(c.vx == 0.0 for c in after)  # stopped until a fresh command
-        drive(bridge, 0.15, 0.0, 0.1)
-        assert emu.command.vx == pytest.approx(0.15)
+        assert all(c.vx == 0.0 for c in after)  # stopped until a fresh command
+        drive_until(bridge, 0.15, 0.0, lambda: emu.command.vx == pytest.approx(0.15), what="driving again")
 
 
 def test_receive_thread_failure_is_handed_to_the_caller_after_a_stop(board):
     bridge = SerialBridge(board.url, params=FAST)
     with bridge:
         bridge.wait_ready(3.0)
-        drive(bridge, 0.2, 0.0, 0.1)
+        drive_until(bridge, 0.2, 0.0, lambda: board.command.vx > 0, what="moving")
 
         def broken(status, t):
             raise RuntimeError("odometry exploded")
@@ -204,8 +239,7 @@ def test_leaving_the_block_by_exception_sends_a_stop(board, exc):
     with pytest.raises(exc):
         with SerialBridge(board.url, params=FAST) as bridge:
             bridge.wait_ready(3.0)
-            drive(bridge, 0.2, 0.1, 0.1)
-            wait_until(lambda: board.command.vx > 0, what="moving")
+            drive_until(bridge, 0.2, 0.1, lambda: board.command.vx > 0, what="moving")
             raise exc()
     wait_until(lambda: board.command.vx == 0.0, what="stopped")
     last = board.velocity_log[-1]
@@ -214,12 +248,17 @@ def test_leaving_the_block_by_exception_sends_a_stop(board, exc):
 
 
 def test_stop_is_immediate_and_holds(board):
-    with SerialBridge(board.url, params=FAST) as bridge:
-        bridge.wait_ready(3.0)
-        drive(bridge, 0.2, 0.3, 0.1)
+    clock = FakeClock()
+    with SerialBridge(board.url, params=FAKE, clock=clock) as bridge:
+        ready(bridge, clock)
+        for _ in range(5):
+            bridge.send_command(0.2, 0.3)
+            moving = tick(bridge, clock)
+        assert moving.reason == "command" and moving.speed == 0.2 and moving.steer > 0.2
         bridge.stop()
-        wait_until(lambda: bridge.last_sent.reason in ("stop", "watchdog"), what="stop")
-        assert bridge.last_sent.steer == 0.0 and bridge.last_sent.speed == 0.0
+        stop = tick(bridge, clock)
+        assert (stop.reason, stop.speed, stop.steer) == ("stop", 0.0, 0.0)  # the next frame, steering centred at once
+        assert [tick(bridge, clock).reason for _ in range(3)] == ["watchdog"] * 3  # held until a fresh command
         wait_until(lambda: board.command.vx == 0.0, what="stopped")
 
 
@@ -266,7 +305,7 @@ def test_a_cars_calibration_file_goes_out_at_start_and_again_after_a_reconnect(t
             wait_until(lambda: len(board.config_frames) >= 2, what="the calibration")
             assert board.config_frames == [CAR_PARAMS_FRAME, CAR_COEFF_FRAME]
             link.unplug()
-            time.sleep(0.3)
+            wait_until(lambda: not bridge.connected, what="the unplug noticed")
             link.replug()
             wait_until(lambda: len(board.config_frames) == 4, timeout=5.0, what="calibration after the reconnect")
             bridge.wait_ready(3.0)
