@@ -115,8 +115,8 @@ def test_blocked_and_safety_stop_and_silent_lidar():
     cmd = nav.update((0, 0, 0), DT, wall)
     assert (cmd.speed, cmd.steer, cmd.stop_reason) == (0.0, 0.0, "blocked")
     cmd = nav.update((0, 0, 0), DT, np.array([[0.2, 0.0]]))  # replans at once: the last plan was blocked
-    # a point in the stop zone is also too near for any path: both stop the car
-    assert cmd.replanned and cmd.plan.safety_stop and cmd.stop_reason in ("safety_stop", "blocked")
+    # a point in the stop zone is also too near for any path: no path is free, the reason it gives
+    assert cmd.replanned and cmd.plan.safety_stop and not cmd.plan.ok and cmd.stop_reason == "blocked"
     assert cmd.speed == 0.0
     cmd = nav.update((0, 0, 0), DT, np.empty((0, 2)))
     assert cmd.stop_reason is None and cmd.speed > 0
