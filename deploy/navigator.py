@@ -59,9 +59,11 @@ class RecoveryConfig:
     front_x_m: float = JETRACER.body_center_x_m + JETRACER.length_m / 2.0  # and its front
     half_width_m: float = JETRACER.width_m / 2.0 + 0.03  # with the clearance kept from every point
     look_m: float = 0.15  # each tick, the next this much of the manoeuvre's sweep must be clear
-    # and seen: inside the LiDAR's field of view from some scan of the last `seen_s` seconds (a
-    # sensor with a blind sector behind, the Jackal's 270 deg Hokuyo, backed into posts it never saw)
-    seen_s: float = 10.0
+    # and seen: inside the LiDAR's field of view from some scan taken within the last `seen_m` of
+    # travel (a sensor with a blind sector behind, the Jackal's 270 deg Hokuyo, backed into posts it
+    # never saw). Travel, not time: standing blocked, the ground behind stays seen; on the move,
+    # odometry drift grows with the distance driven
+    seen_m: float = 3.0
     max_attempts: int = 3  # consecutive recoveries without a free path before staying stopped
 
 
@@ -80,40 +82,48 @@ class PointMemory:
 
     An obstacle that left the LiDAR's view (behind the car's own body, inside the LiDAR's minimum
     range, or occluded) while the car turned keeps counting for the stop zone and the collisions
-    for `max_age_s`, and for the recovery's clearance for `keep_s` (>= max_age_s); de-duplicated on
-    a `cell_m` raster (the newest point of a cell wins), at most `max_points` (the newest).
-    `complete_since` is the time after which no point was dropped for the count."""
+    for `max_age_s` (`recent`), and for the recovery's clearance while the car has travelled less
+    than `keep_m` since (`near`: the travel stamps are the navigator's `travel_m`); de-duplicated
+    on a `cell_m` raster (the newest point of a cell wins), at most `max_points` (the newest).
+    `complete_since_m` is the travel after which no point was dropped for the count."""
 
-    def __init__(self, config: MemoryConfig = MemoryConfig(), keep_s: float = 0.0):
+    def __init__(self, config: MemoryConfig = MemoryConfig(), keep_m: float = 0.0):
         self.config = config
-        self.keep_s = max(config.max_age_s, keep_s) if config.max_age_s > 0.0 else 0.0
+        self.keep_m = keep_m
         self.points = np.zeros((0, 2))
         self.times = np.zeros(0)
-        self.complete_since = -math.inf
+        self.travels = np.zeros(0)
+        self.complete_since_m = -math.inf
 
-    def add(self, points_world: np.ndarray, time_s: float) -> None:
+    def add(self, points_world: np.ndarray, time_s: float, travel_m: float = 0.0) -> None:
         c = self.config
-        if self.keep_s <= 0.0:
+        if c.max_age_s <= 0.0:
             return
         new = np.asarray(points_world, dtype=np.float64).reshape(-1, 2)
         new = new[np.isfinite(new).all(axis=1)]
         pts = np.concatenate([new, self.points])  # newest first
         times = np.concatenate([np.full(len(new), float(time_s)), self.times])
-        keep = times >= time_s - self.keep_s
-        pts, times = pts[keep], times[keep]
+        travels = np.concatenate([np.full(len(new), float(travel_m)), self.travels])
+        keep = (times >= time_s - c.max_age_s) | (travels > travel_m - self.keep_m)
+        pts, times, travels = pts[keep], times[keep], travels[keep]
         cells = np.floor(pts / c.cell_m).astype(np.int64)
         _, first = np.unique(cells[:, 0] * (1 << 32) + cells[:, 1], return_index=True)  # the newest per cell
         first = np.sort(first)
         if len(first) > c.max_points:
-            self.complete_since = max(self.complete_since, float(times[first[c.max_points:]].max()))
+            self.complete_since_m = max(self.complete_since_m, float(travels[first[c.max_points:]].max()))
             first = first[:c.max_points]
-        self.points, self.times = pts[first], times[first]
+        self.points, self.times, self.travels = pts[first], times[first], travels[first]
 
-    def recent(self, time_s: float, centre, radius: float, max_age_s: Optional[float] = None) -> np.ndarray:
-        """The remembered points younger than `max_age_s` (default the config's) within `radius` of
-        `centre` (world frame)."""
-        fresh = self.times >= time_s - (self.config.max_age_s if max_age_s is None else max_age_s)
-        pts = self.points[fresh]
+    def recent(self, time_s: float, centre, radius: float) -> np.ndarray:
+        """The remembered points younger than `max_age_s` within `radius` of `centre` (world frame)."""
+        return self._within(self.points[self.times >= time_s - self.config.max_age_s], centre, radius)
+
+    def near(self, centre, radius: float) -> np.ndarray:
+        """Every remembered point within `radius` of `centre`: the recovery's view."""
+        return self._within(self.points, centre, radius)
+
+    @staticmethod
+    def _within(pts: np.ndarray, centre, radius: float) -> np.ndarray:
         d = pts - np.asarray(centre[:2], dtype=np.float64)
         return pts[(d * d).sum(axis=1) <= radius * radius]
 
@@ -162,6 +172,8 @@ class NavCommand:
 # goal: reached; blocked: no free path; safety_stop: a point in the stop zone; scan_timeout: no scan
 # for scan_timeout_s (a silent LiDAR); no_scan_yet: nothing planned yet (before the first scan);
 # recovery_done: backed up, waiting for the next scan to plan from
+TURN_TRAVEL_M = 0.25  # travel counted per radian turned (about a body's half length)
+VIEW_STEP_M = 0.02  # the views kept are about this far apart in travel (the newest replaces a nearer one)
 ROUTE_SIDE_M = 0.1  # the route's point this far to one side (of 1.5 m ahead) picks the recovery's side
 ARRIVE_HYSTERESIS_M = 0.01  # growth of the distance to the goal that marks the closest approach
 STOP_REASONS = ("goal", "blocked", "safety_stop", "scan_timeout", "no_scan_yet", "recovery_done")
@@ -181,8 +193,10 @@ class Navigator:
         self.plan: Optional[Plan] = None
         self.plan_latencies_s = []
         self.replans = 0
-        self.memory = PointMemory(config.memory, config.recovery.seen_s)
-        self._views = np.zeros((0, 4))  # recent scans: time, LiDAR x, y and heading (odometry frame)
+        self.memory = PointMemory(config.memory, config.recovery.seen_m)
+        self.travel_m = 0.0  # distance driven plus TURN_TRAVEL_M per radian turned: what drift grows with
+        self._last_yaw: Optional[float] = None
+        self._views = np.zeros((0, 4))  # recent scans: travel, LiDAR x, y and heading (odometry frame)
         self._clock = 0.0
         self._path_length = 0.0
         self._driven = 0.0
@@ -253,8 +267,10 @@ class Navigator:
         self._clock += dt
         xy = np.asarray(pose[:2], dtype=np.float64)
         if self._last_xy is not None:
-            self._driven += float(np.hypot(*(xy - self._last_xy)))
-        self._last_xy = xy
+            step = float(np.hypot(*(xy - self._last_xy)))
+            self._driven += step
+            self.travel_m += step + TURN_TRAVEL_M * abs(wrap_angle(float(pose[2]) - self._last_yaw))
+        self._last_xy, self._last_yaw = xy, float(pose[2])
         if self.route is None and self.config.route.enabled:
             self.route = RouteMap(self.config.route, xy, self.goal)
         if self._arrived(self.distance_to_goal(pose)):
@@ -278,10 +294,13 @@ class Navigator:
             # remembered after planning: the planner gets this scan as the scan, older ones as memory
             self._scan_world = scan_world
             d = scan_world - np.asarray(lidar[:2])
-            self.memory.add(scan_world[(d * d).sum(axis=1) <= self.config.memory.radius_m ** 2], self._clock)
-            view = (self._clock, lidar[0], lidar[1], lidar[2] + self.config.view_yaw_rad)
-            self._views = np.concatenate([self._views[self._views[:, 0] >= self._clock - self.config.recovery.seen_s],
-                                          [view]])
+            self.memory.add(scan_world[(d * d).sum(axis=1) <= self.config.memory.radius_m ** 2], self._clock,
+                            self.travel_m)
+            view = np.array([self.travel_m, lidar[0], lidar[1], lidar[2] + self.config.view_yaw_rad])
+            views = self._views[self._views[:, 0] >= self.travel_m - self.config.recovery.seen_m]
+            if len(views) >= 2 and self.travel_m - views[-2, 0] < VIEW_STEP_M:
+                views = views[:-1]  # standing still: one view for the pose, not one per scan
+            self._views = np.concatenate([views, view[None]])
         if self._leg is not None:
             return self._recover(pose, replanned)
         if self.plan is None:
@@ -301,7 +320,7 @@ class Navigator:
 
     def _obstacles_body(self, pose) -> np.ndarray:
         """The latest scan and the memory's points near the car, in the body frame at `pose`."""
-        near = self.memory.recent(self._clock, pose, 1.0, self.memory.keep_s)
+        near = self.memory.near(pose, 1.0)
         pts = near if self._scan_world is None else np.concatenate([self._scan_world, near])
         return to_child(pts, pose)
 
@@ -340,10 +359,10 @@ class Navigator:
         return bool(self._seen(to_parent(ground, pose)).all())
 
     def _seen(self, points_world: np.ndarray) -> np.ndarray:
-        """Which points lay inside the LiDAR's field of view in a scan of the last `seen_s` seconds
+        """Which points lay inside the LiDAR's field of view in a scan of the last `seen_m` of travel
         (one the memory still holds every point of)."""
-        since = max(self._clock - self.config.recovery.seen_s, self.memory.complete_since)
-        views = self._views[self._views[:, 0] > since]
+        since = max(self.travel_m - self.config.recovery.seen_m, self.memory.complete_since_m)
+        views = self._views[self._views[:, 0] >= since]
         if len(views) == 0:
             return np.zeros(len(points_world), dtype=bool)
         dx = points_world[:, None, 0] - views[None, :, 1]

@@ -48,8 +48,9 @@ log = logging.getLogger(__name__)
 
 # direct: nothing observed; actor: the nearest actor's path; fallback_target: another actor's path;
 # exact_fallback: all five collided, the exact planner found a free path; exact: the exact planner
-# alone (no actors); blocked: no free path at all.
-SOURCES = ("direct", "actor", "fallback_target", "exact_fallback", "exact", "blocked")
+# alone (no actors); partial: no path free over its whole length, the best one free over its first
+# two spans (point-exact collisions only); blocked: no free path at all.
+SOURCES = ("direct", "actor", "fallback_target", "exact_fallback", "exact", "partial", "blocked")
 
 
 @dataclass(frozen=True)
@@ -66,6 +67,10 @@ class PlannerConfig:
     stop_zone_length_m: float = -1.0  # ahead of the LiDAR; < 0 means the grid's inner radius
     stop_zone_half_width_m: float = JETRACER.width_m / 2.0 + 0.03
     exact_fallback: bool = True
+    # With no path free over its whole length, take the best one whose first two B-spline spans (of
+    # three) are free ("partial"): the car drives a tenth of it before it replans, and a wide body
+    # (the Jackal) otherwise stood blocked by posts 2.5 m away with 2 m free ahead. Swept mode only.
+    partial_paths: bool = True
     # Drivable paths: a path whose curvature exceeds this anywhere (1/m; 0: no limit) counts as colliding.
     # Default: the JetRacer's 1 / minimum turning radius with a 10% margin (docs/planner.md)
     max_curvature: float = CURVATURE_MARGIN / JETRACER.min_turning_radius_m
@@ -300,10 +305,24 @@ class Planner:
         if plan is None or self._direct_collides(plan, points, near):
             # something in view, or beside the car where the straight line to the goal would sweep
             plan = self._plan_grid(grid, goal_body, safety_stop, self._unit_hits(points, near))
+            if not plan.ok and self._swept is not None and cfg.partial_paths:
+                plan = self._partial(plan, points)
         self.stats.cycles += 1
         self.stats.safety_stops += int(safety_stop)
         self.stats.by_source[plan.source] += 1
         return plan
+
+    def _partial(self, blocked: Plan, points: np.ndarray) -> Plan:
+        """The least-cost path toward the blocked plan's target whose first two spans are free and
+        that the vehicle can drive, else the blocked plan itself."""
+        hits = self._swept.blocked_near(points)
+        if self.undrivable is not None:
+            hits |= self.undrivable
+        if hits.all():
+            return blocked
+        best = self.paths.best(hits[None], blocked.nearest_actor)
+        return self._plan_from("partial", blocked.nearest_actor, blocked.nearest_actor, best.choices[0], True,
+                               blocked.grid, blocked.safety_stop, blocked.candidates)
 
     def _direct_collides(self, plan: Plan, points: np.ndarray, near: np.ndarray) -> bool:
         if self._swept is not None:

@@ -184,7 +184,8 @@ class SweptTable:
         self.nx = int(math.ceil((allxy[:, 0].max() + reach - self.x0) / RASTER_M))
         self.ny = int(math.ceil((allxy[:, 1].max() + reach - self.y0) / RASTER_M))
         cover = [_covered_cells(p, body, self.x0, self.y0, self.nx, self.ny) for p in poses]  # [25|125|625, cells]
-        blocked = cover[2] | cover[1][idx // SECTORS] | cover[0][idx // SECTORS ** 2]  # [625, cells]
+        near = cover[1][idx // SECTORS] | cover[0][idx // SECTORS ** 2]  # [625, cells] the first two spans
+        blocked = cover[2] | near
         self.n_paths = n
         # [P] how far beyond the margin a point may be and still block each path: a raster diagonal
         # and half the largest move between two swept poses of the path
@@ -194,14 +195,8 @@ class SweptTable:
         # every point that can block a path lies within this of the origin
         self.radius = math.hypot(max(-self.x0, self.x0 + self.nx * RASTER_M),
                                  max(-self.y0, self.y0 + self.ny * RASTER_M))
-        # [cells, words]: path i is bit i of the packed bytes, padded to whole 64-bit words so that a
-        # cycle ORs a few words per point
-        packed = np.packbits(blocked.T, axis=1)
-        words = -(-packed.shape[1] // 8)
-        padded = np.zeros((packed.shape[0], words * 8), dtype=np.uint8)
-        padded[:, :packed.shape[1]] = packed
-        self.bits = padded.view(np.uint64)
-        self.bits.setflags(write=False)
+        self.bits = _packed_rows(blocked)
+        self.near_bits = _packed_rows(near)
 
     def cells_of(self, points: np.ndarray) -> np.ndarray:
         """Flat raster cells of the points [K, 2] inside the raster (the others block nothing)."""
@@ -215,11 +210,31 @@ class SweptTable:
 
     def blocked(self, points: np.ndarray) -> np.ndarray:
         """[625] whether any of the points [K, 2] (planning frame) blocks each path."""
+        return self._lookup(self.bits, points)
+
+    def blocked_near(self, points: np.ndarray) -> np.ndarray:
+        """[625] whether any of the points blocks each path's first two spans (of three): the part
+        the car drives before it has replanned several times (deploy.planner, "partial")."""
+        return self._lookup(self.near_bits, points)
+
+    def _lookup(self, bits: np.ndarray, points: np.ndarray) -> np.ndarray:
         cells = self.cells_of(points)
         if len(cells) == 0:
             return np.zeros(self.n_paths, dtype=bool)
-        row = np.bitwise_or.reduce(self.bits[cells], axis=0)
+        row = np.bitwise_or.reduce(bits[cells], axis=0)
         return np.unpackbits(row.view(np.uint8), count=self.n_paths).astype(bool)
+
+
+def _packed_rows(blocked: np.ndarray) -> np.ndarray:
+    """[cells, words] of a [paths, cells] table: path i is bit i of the packed bytes, padded to
+    whole 64-bit words so that a cycle ORs a few words per point."""
+    packed = np.packbits(blocked.T, axis=1)
+    words = -(-packed.shape[1] // 8)
+    padded = np.zeros((packed.shape[0], words * 8), dtype=np.uint8)
+    padded[:, :packed.shape[1]] = packed
+    bits = padded.view(np.uint64)
+    bits.setflags(write=False)
+    return bits
 
 
 _TABLES = {}

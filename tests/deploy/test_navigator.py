@@ -322,19 +322,23 @@ def test_a_robot_with_a_blind_sector_backs_only_onto_ground_it_has_seen():
     assert turned.rear_clear((0.0, 0.0, 0.0)) and not blind.rear_clear((0.0, 0.0, 0.0))
 
 
-def test_the_ground_a_recovery_leg_covers_counts_as_seen_only_inside_the_view_and_the_window():
+def test_the_ground_a_recovery_leg_covers_counts_as_seen_only_inside_the_view_and_the_travel():
     """`_seen` against the field of view written out: a 90 deg view centred on the heading sees
-    points within 45 deg of it and nothing from a scan older than `seen_s`."""
+    points within 45 deg of it; standing still the view stays seen however long; after more than
+    `seen_m` of travel without a scan it is forgotten."""
     from deploy.navigator import RecoveryConfig
 
     nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0),
-                    config=NavigatorConfig(view_fov_rad=math.pi / 2, recovery=RecoveryConfig(seen_s=1.0)))
+                    config=NavigatorConfig(view_fov_rad=math.pi / 2, recovery=RecoveryConfig(seen_m=1.0)))
     nav.update((0.0, 0.0, 0.0), DT, np.empty((0, 2)))
     bearings = np.radians([0.0, 44.0, -44.0, 46.0, -46.0, 180.0])
     pts = np.stack([np.cos(bearings), np.sin(bearings)], axis=1)
     np.testing.assert_array_equal(nav._seen(pts), [True, True, True, False, False, False])
-    for _ in range(int(1.0 / DT) + 1):  # no scan for just over a second
-        nav.update((0.0, 0.0, 0.0), DT, None)
+    for _ in range(500):  # 10 s standing still, scans of nothing
+        nav.update((0.0, 0.0, 0.0), DT, np.empty((0, 2)))
+    np.testing.assert_array_equal(nav._seen(pts), [True, True, True, False, False, False])
+    for i in range(1, 53):  # 1.04 m driven on without a scan
+        nav.update((0.02 * i, 0.0, 0.0), DT, None)
     assert not nav._seen(pts).any()
 
 

@@ -279,3 +279,36 @@ def test_undrivable_paths_count_as_colliding():
 def plan_curvature(planner, plan):
     index = np.flatnonzero((planner.paths.control_points == plan.control_points).all(axis=(1, 2)))[0]
     return planner.paths.curvature[index]
+
+
+def test_a_wall_far_ahead_leaves_a_partial_path_and_a_near_wall_none():
+    """An arc of posts 2.8 m out across the whole view blocks every path of the Jackal's body over
+    its whole length, not over its first two spans: the plan is "partial" (ok, the car drives on and
+    replans), the path's first two spans clear of every point by the body's margin (brute force
+    over the densely sampled path). At 1.2 m no path is free even so: blocked. Off: blocked."""
+    from dataclasses import replace
+
+    from deploy.stack import build_planner
+    from smartbsp import bspline
+    from smartbsp.vehicle import JACKAL
+
+    planner = build_planner("exact", GridSpec(), JACKAL)
+    bearings = np.radians(np.linspace(-70.0, 70.0, 141))
+    ring = np.stack([np.cos(bearings), np.sin(bearings)], axis=1)
+    far = 2.8 * ring
+    plan = planner.plan(far, (5.0, 0.0))
+    assert plan.ok and plan.source == "partial" and planner._swept.blocked(far).all()
+    dense = bspline.sample(plan.control_points[None], 1201)[0][0][:801]  # the first two spans
+    d = np.diff(dense, axis=0)
+    heading = np.arctan2(d[:, 1], d[:, 0])
+    body = planner.config.body
+    for (x, y), h in zip(dense[:-1], heading):
+        u = (far[:, 0] - x) * np.cos(h) + (far[:, 1] - y) * np.sin(h)
+        v = -(far[:, 0] - x) * np.sin(h) + (far[:, 1] - y) * np.cos(h)
+        du = np.maximum(np.maximum(u - body.front_m, -body.rear_m - u), 0.0)
+        dv = np.maximum(np.abs(v) - body.half_width_m, 0.0)
+        assert (np.hypot(du, dv) > body.margin_m).all()
+    assert planner.plan(1.2 * ring, (5.0, 0.0)).source == "blocked"
+    off = build_planner("exact", GridSpec(), JACKAL)
+    off.config = replace(off.config, partial_paths=False)  # read per cycle
+    assert off.plan(far, (5.0, 0.0)).source == "blocked"

@@ -20,14 +20,15 @@ SOME = np.arange(0, 625, 10)
 DENSE = bspline.sample(PATHS.control_points[SOME], 1201)[0]  # [63, 1201, 2]
 
 
-def brute_distance(points: np.ndarray, body: BodyFootprint) -> np.ndarray:
+def brute_distance(points: np.ndarray, body: BodyFootprint, upto: int = len(DENSE[0])) -> np.ndarray:
     """[63, K] distance from each point to the body at the nearest of 1201 poses of each path of
-    SOME (heading from the polyline)."""
+    SOME (heading from the polyline), or of its first `upto` poses."""
     d = np.diff(DENSE, axis=1)
     heading = np.arctan2(d[..., 1], d[..., 0])
     heading = np.concatenate([heading, heading[:, -1:]], axis=1)
     c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
-    rel = points[None, None, :, :] - DENSE[:, :, None, :]  # [625, S, K, 2]
+    c, s, dense = c[:, :upto], s[:, :upto], DENSE[:, :upto]
+    rel = points[None, None, :, :] - dense[:, :, None, :]  # [625, S, K, 2]
     u = rel[..., 0] * c + rel[..., 1] * s
     v = -rel[..., 0] * s + rel[..., 1] * c
     du = np.maximum(np.maximum(u - body.front_m, -body.rear_m - u), 0.0)
@@ -93,3 +94,22 @@ def test_line_blocks_is_the_body_driven_along_the_segment():
     points = np.array([[1.0, JET.half_width_m + JET.margin_m - 1e-6], [1.0, JET.half_width_m + JET.margin_m + 1e-6],
                        [2.0 + JET.front_m + 0.02, 0.0], [2.0 + JET.front_m + 0.04, 0.0], [-JET.rear_m - 0.05, 0.0]])
     np.testing.assert_array_equal(line_blocks(end, points, JET), [True, False, True, False, False])
+
+
+def test_the_near_table_is_the_body_swept_along_the_first_two_spans_only():
+    """`blocked_near` against the brute force over the parameter range [0, 2] of the three spans
+    (the first 801 of 1201 poses), within the table's bound; a point past the second span blocks
+    the whole path but not its first two spans."""
+    table = swept_table_for(PATHS, JACKAL)
+    rng = np.random.default_rng(5)
+    points = rng.uniform([table.x0, -2.5], [3.0, 2.5], (24, 2))
+    got = np.stack([table.blocked_near(p[None]) for p in points], axis=1)
+    assert not (got & ~np.stack([table.blocked(p[None]) for p in points], axis=1)).any()  # near implies whole
+    got = got[SOME]
+    distance = brute_distance(points, JACKAL, upto=801)
+    must = distance <= JACKAL.margin_m
+    assert must.any() and not (must & ~got).any()
+    assert not (got & (distance > JACKAL.margin_m + table.excess[SOME][:, None])).any()
+    straight = int(np.flatnonzero((PATHS.choices == 2).all(axis=1))[0])  # straight ahead, 3 m
+    ahead = np.array([[2.9, 0.0]])
+    assert table.blocked(ahead)[straight] and not table.blocked_near(ahead)[straight]
