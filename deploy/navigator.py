@@ -19,12 +19,12 @@ the cheapest route to the goal over the map of everything seen so far, not at th
 Recovery (beyond the paper, on by default): A2 is fixed straight ahead, so an obstacle close in
 front can leave none of the 625 paths free, and standing still the car would see the same scan
 for ever. After such a stop the navigator makes a three-point turn toward the freer side (the
-planner's committed temporary-target side, else the side with fewer points within 1 m, else the
-goal's): it reverses with the nose swinging that way, then (forward_distance_m > 0) forward at full lock (the
-diffdrive robot turns on the spot), each leg only while the next stretch of its sweep is clear of
-the scan's and the memory's points and lay in the LiDAR's field of view in a recent scan, at most
-`max_attempts` times in a row before it stays stopped; then it plans again. Pass the whole scan,
-not only the planner's field of view.
+route's side, else the planner's committed temporary-target side, else the side with fewer points
+within 1 m, else the goal's): it reverses with the nose swinging that way, then
+(forward_distance_m > 0) forward at full lock (the diffdrive robot turns on the spot), each leg
+only while the next stretch of its sweep is clear of the scan's and the memory's points and lay in
+the LiDAR's field of view in a recent scan, at most `max_attempts` times in a row before it stays
+stopped; then it plans again. Pass the whole scan, not only the planner's field of view.
 """
 import math
 import time
