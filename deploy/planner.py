@@ -6,9 +6,11 @@ within range, the inner radius included), head straight for the goal, unless tha
 point beside the car. Otherwise take the actor whose normalized target is nearest the goal
 direction and its argmax path; if that path collides, switch to the fallback target: the actor
 path with the least curvature-plus-collision cost among the five. Beyond the paper: when all five
-collide, fall back to the exact planner, and when even that finds no free path, say so (`ok`
-False: the car stops). Also beyond the paper: the temporary target persists across replans on its
-side of the normalized target until the normalized target's path is free again; collisions are
+collide, fall back to the exact planner; when no path is free over its whole length, take the
+best one free over its first two B-spline spans (`partial`: the car replans long before the rest);
+and when even that fails, say so (`ok` False: the car stops). Also beyond the paper: the
+temporary target persists across replans on its side of the normalized target until the
+normalized target's path is free again; collisions are
 judged against the scan's points with the vehicle's body swept along each path (smartbsp.swept),
 the cells being only what the actors see; and paths tighter than the car can turn count as
 colliding. On grids the swept table does not cover (any but the paper's 5 x 5) the cells decide,
