@@ -2,7 +2,8 @@
 
 For each BARN world the map holds every obstacle's outline (what a 360-degree LiDAR sees of the
 world over a run, at most), and the route is searched from points along the challenge's start-goal
-line, with the shipped defaults (0.1 m cells, the JetRacer's clearance, `max_expansions`). A search
+line, with the shipped defaults (0.1 m cells, the vehicle's clearance, `max_expansions`); the time
+includes building the cell costs, as the first search after the map changed does. A search
 runs every `RouteConfig.period_s` in the drive loop; the planning cycle itself is bench/plan_latency.py.
 Prints p50/p99/max milliseconds and how often the expansion bound was met; docs/benchmarks.md keeps
 the last figures ("## Route search").
@@ -14,6 +15,7 @@ import argparse
 import logging
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -38,19 +40,21 @@ def main(argv=None) -> int:
     ap.add_argument("--starts", type=int, default=10, help="search starts per world along start-goal")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    config = navigator_config(VEHICLES[args.vehicle], (0.0, 0.0), 1.0).route
+    # the whole map at once: every outline within range, wherever the search starts
+    config = replace(navigator_config(VEHICLES[args.vehicle], (0.0, 0.0), 1.0).route, max_range_m=100.0)
     times, capped = [], 0
     for k in parse_worlds(args.worlds):
         world = barn_world(args.barn, k)
         start, goal = np.asarray(world.start[:2]), np.asarray(world.goal)
         points = np.concatenate(obstacle_outlines(world))
         for f in np.linspace(0.0, 0.8, args.starts):
+            here = start + f * (goal - start)
             route = RouteMap(config, start, goal)
-            route.occupied[tuple(np.floor((points - route.origin) / route.cell_m).astype(int).T)] = True
-            route._costs = route._cell_costs()
+            route.add(points, here)
             t0 = time.perf_counter()
-            found = route._search(route.cell(start + f * (goal - start)), route.cell(goal))
+            route.waypoint(here, 0.0)  # the cell costs and the search, as in the drive loop
             times.append(time.perf_counter() - t0)
+            found = route.route
             capped += int(found is None or np.hypot(*(found[-1] - goal)) > route.cell_m)
     ms = np.array(times) * 1e3
     log.info("route search, %s clearance %.3f m, %d searches: p50 %.1f ms, p99 %.1f ms, max %.1f ms; "

@@ -37,7 +37,7 @@ class RouteConfig:
     lookahead_m: float = 1.5
     period_s: float = 0.5
     # bound on one search's work (cells taken from the queue); past it, the route to the cell
-    # nearest the goal so far. Each costs about 2 us here, 4-8 on a Jetson Nano (docs/benchmarks.md)
+    # nearest the goal so far (a search at the bound: 35-70 ms here, docs/benchmarks.md)
     max_expansions: int = 6000
     # search in a thread of its own, the route applied when it is done (the car: its drive loop must
     # not wait for a search); off in the twin, whose runs must be the same for a seed
@@ -76,16 +76,21 @@ class RouteMap:
         self._worker: Optional[threading.Thread] = None
         self._found: List[Optional[np.ndarray]] = []  # a background search's route, until taken
 
+    def _index(self, points: np.ndarray) -> np.ndarray:
+        """[K, 2] cell indices of points [K, 2], not clamped."""
+        return np.floor((points - self.origin) / self.cell_m).astype(np.int64)
+
     def cell(self, xy) -> Tuple[int, int]:
         """The cell of a point, clamped to the map."""
-        ij = np.floor((np.asarray(xy[:2], dtype=np.float64) - self.origin) / self.cell_m).astype(int)
+        ij = self._index(np.asarray(xy[:2], dtype=np.float64))
         return int(np.clip(ij[0], 0, self.shape[0] - 1)), int(np.clip(ij[1], 0, self.shape[1] - 1))
 
     def add(self, points_world: np.ndarray, lidar_xy: Sequence[float]) -> None:
+        """Mark the cells of the points within `max_range_m` of the LiDAR at `lidar_xy`."""
         pts = np.asarray(points_world, dtype=np.float64).reshape(-1, 2)
         d = pts - np.asarray(lidar_xy[:2], dtype=np.float64)
         pts = pts[(d * d).sum(axis=1) <= self.config.max_range_m ** 2]
-        ij = np.floor((pts - self.origin) / self.cell_m).astype(np.int64)
+        ij = self._index(pts)
         inside = (ij >= 0).all(axis=1) & (ij[:, 0] < self.shape[0]) & (ij[:, 1] < self.shape[1])
         ij = ij[inside]
         if len(ij) and not self.occupied[ij[:, 0], ij[:, 1]].all():
