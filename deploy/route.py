@@ -27,7 +27,10 @@ import numpy as np
 class RouteConfig:
     enabled: bool = True
     cell_m: float = 0.1
-    margin_m: float = 4.0  # the map covers the start and the goal with this much around them
+    # the map covers the start and the goal with this much around them, or with this fraction of
+    # their distance if that is more: a wall across the way, as long as the trip, can be rounded
+    margin_m: float = 4.0
+    margin_fraction: float = 0.6
     max_cells: int = 60_000  # bound on the map and the search (a far goal gets coarser cells)
     max_range_m: float = 6.0  # scan points farther from the LiDAR are not mapped
     clearance_m: float = 0.14  # the vehicle's half width plus a margin (deploy.stack sets it per vehicle)
@@ -62,11 +65,12 @@ class RouteMap:
 
     def __init__(self, config: RouteConfig, start_xy: Sequence[float], goal_xy: Sequence[float]):
         self.config = config
-        lo = np.minimum(start_xy[:2], goal_xy[:2]) - config.margin_m
-        hi = np.maximum(start_xy[:2], goal_xy[:2]) + config.margin_m
+        margin = max(config.margin_m, config.margin_fraction * math.dist(start_xy[:2], goal_xy[:2]))
+        lo = np.minimum(start_xy[:2], goal_xy[:2]) - margin
+        hi = np.maximum(start_xy[:2], goal_xy[:2]) + margin
         span = hi - lo
         self.cell_m = max(config.cell_m, math.sqrt(span[0] * span[1] / config.max_cells))
-        self.origin = lo - 0.5 * self.cell_m  # the start at a cell's centre (margin_m a whole number of cells)
+        self.origin = lo - 0.5 * self.cell_m  # the start at a cell centre when the margin is whole cells
         self.shape = (int(math.ceil(span[0] / self.cell_m)) + 1, int(math.ceil(span[1] / self.cell_m)) + 1)
         self.occupied = np.zeros(self.shape, dtype=bool)
         self.goal = np.asarray(goal_xy[:2], dtype=np.float64)

@@ -17,8 +17,9 @@ only decides the outcome (twin.outcome, as HIL does):
   step), ends the run at once;
 - "reached": within the world's goal tolerance;
 - "timeout": the world's time_limit (or `ClosedLoopConfig.max_sim_time_s`, if smaller) ran out;
-- "stuck": the distance to the goal has not improved by `stuck_progress_m` for `stuck_time_s`
-  (also how a run that the planner keeps stopped because it sees no way through ends).
+- "stuck": for `stuck_time_s` the car has neither got `stuck_progress_m` closer to the goal than
+  ever before nor entered ground it had not covered (twin.outcome.Judge); also how a run ends
+  that the planner keeps stopped, or backing up and blocked again in one place.
 
 `run_closed_loop` returns a frozen RunResult (twin.outcome): the result.json keys of docs/twin.md
 (`to_json()`), plus the driven trajectory, the LiDAR points the planner saw (world frame) and every

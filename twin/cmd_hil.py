@@ -86,7 +86,8 @@ def add_arguments(parser) -> None:
                         help=f"cruise speed, m/s, in (0, {JETRACER.max_speed_mps:g}] (default {d.speed_mps})")
     parser.add_argument("--max-time", type=v.POSITIVE, help="cap on wall-clock seconds (below the world's time limit)")
     parser.add_argument("--stuck-time", type=v.POSITIVE, default=d.stuck_time_s,
-                        help="seconds without 0.05 m of progress that end a run as stuck (default 10)")
+                        help="seconds without progress (0.05 m closer to the goal than ever, or ground not "
+                             "covered before, 0.5 m cells) that end a run as stuck (default 10)")
     parser.add_argument("--seed", type=v.SEED, default=0, help="LiDAR noise seed (default 0)")
     parser.add_argument("--out", metavar="DIR", type=v.OUT_DIR,
                         help="output folder (default runs/hil/<world name>, made a safe folder name)")

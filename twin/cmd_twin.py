@@ -126,7 +126,8 @@ def _common(p, multi_planner: bool = False) -> None:
                         "pid for the differential-drive robot)")
     p.add_argument("--max-time", type=v.POSITIVE, help="cap on simulated seconds (below the world's time limit)")
     p.add_argument("--stuck-time", type=v.POSITIVE, default=ClosedLoopConfig().stuck_time_s,
-                   help="seconds without 0.05 m of progress that end a run as stuck (default 10)")
+                   help="seconds without progress (0.05 m closer to the goal than ever, or ground not covered before, "
+                        "0.5 m cells) that end a run as stuck (default 10)")
 
 
 def run(args) -> int:

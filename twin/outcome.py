@@ -3,10 +3,10 @@
 
 Both judge the run on the twin's ground truth at every control tick (`Judge`), never on the car's
 belief: "collision" (a PyBullet contact since the last tick), "reached" (within the world's goal
-tolerance), "stuck" (the distance to the goal has not improved by `stuck_progress_m` for
-`stuck_time_s`); "timeout" is the caller's, on its own clock (the twin's in the closed loop, the
-wall clock in HIL). Both then assemble the same RunResult (result.json, docs/twin.md) from the
-run's `Record` with `run_result`.
+tolerance), "stuck" (for `stuck_time_s` the car has neither got `stuck_progress_m` closer to the goal
+than ever before nor entered ground it had not covered, see GROUND_CELL_M); "timeout" is the
+caller's, on its own clock (the twin's in the closed loop, the wall clock in HIL). Both then
+assemble the same RunResult (result.json, docs/twin.md) from the run's `Record` with `run_result`.
 """
 import math
 from dataclasses import dataclass, field
@@ -22,6 +22,10 @@ OUTCOMES = ("reached", "collision", "timeout", "stuck")
 RESULT_KEYS = ("reached", "collided", "outcome", "sim_time_s", "path_length_m", "min_clearance_m",
                "mean_abs_curvature", "replans", "fallbacks", "plan_latency_ms", "real_time_factor")
 POINT_CELL_M = 0.01  # observed LiDAR points are de-duplicated on a grid this fine
+# The ground the car has covered, in square cells this wide. Entering a new one is progress: round a
+# wall across the way the car drives away from the goal for a while (the paper's scenario 2: 9 m
+# along the wall, 30 s), while a car that backs up and is blocked again stays on the same few cells.
+GROUND_CELL_M = 0.5
 
 
 class Judge:
@@ -30,7 +34,9 @@ class Judge:
     def __init__(self, world: World, stuck_time_s: float, stuck_progress_m: float, distance_m: float):
         self.goal, self.tolerance = world.goal, world.goal_tolerance
         self.stuck_time_s, self.stuck_progress_m = stuck_time_s, stuck_progress_m
-        self._best = (distance_m, 0.0)  # the closest to the goal so far, and when (the run's time)
+        self._best_distance = distance_m  # the closest to the goal so far
+        self._progress_t = 0.0  # the run's time of the last progress
+        self._covered = set()  # cells of GROUND_CELL_M the car has been on
 
     def __call__(self, t: float, pose: Sequence[float], collided: bool) -> Optional[str]:
         if collided:
@@ -38,10 +44,16 @@ class Judge:
         dist = math.hypot(self.goal[0] - pose[0], self.goal[1] - pose[1])
         if dist <= self.tolerance:
             return "reached"
-        best, best_t = self._best
-        if dist < best - self.stuck_progress_m:
-            self._best = (dist, t)
-        elif t - best_t >= self.stuck_time_s:
+        progress = dist < self._best_distance - self.stuck_progress_m
+        if progress:
+            self._best_distance = dist
+        cell = (math.floor(pose[0] / GROUND_CELL_M), math.floor(pose[1] / GROUND_CELL_M))
+        if cell not in self._covered:
+            self._covered.add(cell)
+            progress = True
+        if progress:
+            self._progress_t = t
+        elif t - self._progress_t >= self.stuck_time_s:
             return "stuck"
         return None
 

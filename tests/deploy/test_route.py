@@ -116,3 +116,22 @@ def test_a_background_search_gives_the_same_route_once_it_is_done():
     assert first is None and not behind._worker.is_alive()
     np.testing.assert_array_equal(behind.waypoint((0.0, 0.0), 0.1), expected)
     np.testing.assert_array_equal(behind.route, here.route)
+
+
+def test_a_wall_across_the_way_as_long_as_the_trip_is_rounded():
+    """The paper's scenario 2: a 20 m wall across the way to a goal 20 m off. The map's margin grows
+    with the trip (`margin_fraction`), so the route goes round the wall's end (|y| > 10 m) rather than
+    stopping at the map's edge."""
+    m = RouteMap(RouteConfig(max_expansions=10 ** 6), (0.0, 0.0), (20.0, 0.0))
+    ys = np.linspace(-10.0, 10.0, 401)
+    for y in (-8.0, -4.0, 0.0, 4.0, 8.0):  # the whole face, seen from within the mapping range
+        m.add(np.stack([np.full_like(ys, 8.0), ys], axis=1), (7.0, y))
+    assert m.waypoint((7.0, 0.0), 0.0) is not None
+    route = m.route
+    np.testing.assert_allclose(route[-1], (20.0, 0.0), atol=m.cell_m)
+    assert np.abs(route[:, 1]).max() > 10.0
+    # with a fixed 4 m margin the wall closes the map from edge to edge: no route at all
+    narrow = RouteMap(RouteConfig(max_expansions=10 ** 6, margin_fraction=0.0), (0.0, 0.0), (20.0, 0.0))
+    for y in (-8.0, -4.0, 0.0, 4.0, 8.0):
+        narrow.add(np.stack([np.full_like(ys, 8.0), ys], axis=1), (7.0, y))
+    assert narrow.waypoint((7.0, 0.0), 0.0) is None

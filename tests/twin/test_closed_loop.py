@@ -134,12 +134,15 @@ def test_world_with_no_way_through_ends_stuck_never_in_collision():
     walls = [Box((3.0, 1.0), (2.2, 0.1)), Box((3.0, -1.0), (2.2, 0.1)), Box((1.9, 0.0), (0.1, 2.1)),
              Box((4.1, 0.0), (0.1, 2.1))]
     world = world_from_dict({"name": "sealed", "start": [0, 0, 0], "goal": [3.0, 0.0], "goal_tolerance": 0.3,
-                             "time_limit": 40.0, "obstacles": [w.to_dict() for w in walls]})
+                             "time_limit": 120.0, "obstacles": [w.to_dict() for w in walls]})
     r = run_closed_loop(world, "exact", config=ClosedLoopConfig(stuck_time_s=5.0))
-    # no way in: the planner finds no free path (blocked), the car never touches a wall, and the stuck
-    # rule (5 s without progress) ends the run long before the 40 s limit
-    assert r.outcome == "stuck" and not r.collided and r.blocked > 0 and r.sim_time_s < 40.0
+    # no way in: the planner finds no free path (blocked), the car never touches a wall, drives round
+    # the box looking for a way (new ground is progress), and once it is back on ground it covered the
+    # stuck rule (5 s without progress) ends the run long before the 120 s limit
+    assert r.outcome == "stuck" and not r.collided and r.blocked > 0 and r.sim_time_s < 120.0
     assert r.min_clearance_m > 0.0
+    xy = r.trajectory[:, 1:3]
+    assert xy[:, 0].max() > 4.2 and xy[:, 1].min() < -1.1 and xy[:, 1].max() > 1.1  # beyond three walls
 
 
 def test_same_seed_gives_the_same_result_numbers():
