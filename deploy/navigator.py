@@ -24,7 +24,9 @@ within 1 m, else the goal's): it reverses with the nose swinging that way, then
 (forward_distance_m > 0) forward at full lock (the diffdrive robot turns on the spot), each leg
 only while the next stretch of its sweep is clear of the scan's and the memory's points and lay in
 the LiDAR's field of view in a recent scan, at most `max_attempts` times in a row before it stays
-stopped; then it plans again. Pass the whole scan, not only the planner's field of view.
+stopped; then it plans again. The diffdrive robot, blocked with the route's point off to one side,
+first turns on the spot to face it (`face_route_rad`). Pass the whole scan, not only the planner's
+field of view.
 """
 import math
 import time
@@ -65,6 +67,10 @@ class RecoveryConfig:
     # odometry drift grows with the distance driven
     seen_m: float = 3.0
     max_attempts: int = 3  # consecutive recoveries without a free path before staying stopped
+    # the diffdrive robot first turns on the spot to face the route's point when it is farther than
+    # this off its heading (about one 20 deg sector of the grid each side: the paths reach there)
+    face_route_rad: float = 0.35
+    face_look_m: float = 0.5  # the route's point this far ahead is the one faced (the way into the gap)
 
 
 @dataclass(frozen=True)
@@ -407,7 +413,11 @@ class Navigator:
 
     def _start_recovery(self, pose) -> bool:
         r = self.config.recovery
-        if not r.enabled or self._recovery_attempts >= r.max_attempts:
+        if not r.enabled:
+            return False
+        if self._start_facing_route(pose):
+            return True
+        if self._recovery_attempts >= r.max_attempts:
             return False
         self._side = self._freer_side(pose)
         # reversing, a left steering angle turns the nose right: steer against the wanted side
@@ -426,6 +436,26 @@ class Navigator:
         self._recovery_attempts += 1
         self.recoveries += 1
         return True
+
+    def _start_facing_route(self, pose) -> bool:
+        """The diffdrive robot, blocked with the route's point `face_look_m` ahead more than
+        `face_route_rad` off its heading: turn on the spot to face it (where the turn's sweep is
+        clear and seen), then plan again. Its paths fan out from the heading, so a gap off to the
+        side that no path reaches is straight ahead once it faces the way the route goes into it."""
+        r = self.config.recovery
+        if self.config.steering != "yaw_rate" or self.route is None or self.target is None or self.target is self.goal:
+            return False
+        ahead = to_child(self.route.along(pose, r.face_look_m)[None], pose)[0]
+        bearing = math.atan2(ahead[1], ahead[0])
+        if abs(bearing) <= r.face_route_rad:
+            return False
+        self._side = 1.0 if bearing > 0 else -1.0
+        if not self._sweep_clear(pose, "forward", r.look_m / 0.2):  # as the leg checks it (_recover)
+            return False
+        self._leg, self._leg_left = "forward", abs(bearing)
+        self._last_recovery_pose = None
+        self.recoveries += 1  # not an attempt: it turns on the spot, bounded by the bearing (BARN world 138:
+        return True           # after its 3 attempts the Jackal stood blocked in the open, 0.5 rad off a 0.7 m gap)
 
     def _recover(self, pose, replanned: bool = False) -> NavCommand:
         """One tick of the three-point turn: reverse with the nose swinging toward the freer side,

@@ -130,17 +130,21 @@ class RouteMap:
             else:
                 self.route = self._search(self.cell(xy), self.cell(self.goal))
             self._route_time = time_s
+        return self.along(xy, c.lookahead_m)
+
+    def along(self, xy: Sequence[float], distance_m: float) -> Optional[np.ndarray]:
+        """The point `distance_m` along the latest route from `xy` (from the route's point nearest
+        `xy`: the car has moved since the search), its end if that is nearer; None without a route."""
         if self.route is None:
             return None
         route = self.route
-        # from the route's point nearest the car (it has moved since the search)
         k = int(np.argmin(((route - np.asarray(xy[:2])) ** 2).sum(axis=1)))
         ahead = np.concatenate([np.asarray(xy[:2], dtype=np.float64)[None], route[k + 1:]])
         run = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(ahead, axis=0).T))])
-        if run[-1] <= c.lookahead_m:
-            return ahead[-1]  # the route's end (the goal's cell) is within the look-ahead
-        j = int(np.searchsorted(run, c.lookahead_m))
-        f = (c.lookahead_m - run[j - 1]) / (run[j] - run[j - 1])
+        if run[-1] <= distance_m:
+            return ahead[-1]  # the route's end (the goal's cell) is that near
+        j = int(np.searchsorted(run, distance_m))
+        f = (distance_m - run[j - 1]) / (run[j] - run[j - 1])
         return ahead[j - 1] + f * (ahead[j] - ahead[j - 1])
 
     def _search(self, start: Tuple[int, int], goal: Tuple[int, int],

@@ -219,8 +219,9 @@ def test_a_yaw_rate_robots_reverse_arc_is_checked_on_the_side_it_swings_to():
     u, v = r.rear_x_m + 0.01, -(r.half_width_m - 0.01)  # the right rear corner, 1 cm inside
     post = (x + u * math.cos(th) - v * math.sin(th), y + u * math.sin(th) + v * math.cos(th))
     assert abs(post[1]) > r.half_width_m  # beside the straight sweep
+    no_facing = RecoveryConfig(face_route_rad=math.pi)  # the reverse leg, not the turn toward the route
     nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0),
-                    config=NavigatorConfig(steering="yaw_rate"))
+                    config=NavigatorConfig(steering="yaw_rate", recovery=no_facing))
     cmd = nav.update((0.0, 0.0, 0.0), DT, np.vstack([blocked_scan(), [post]]))
     assert cmd.recovering and cmd.speed < 0 and cmd.steer == 0.0
 
@@ -371,3 +372,29 @@ def test_recovery_turns_toward_the_side_the_route_goes():
     near = pts[np.hypot(pts[:, 0], pts[:, 1]) <= 1.0]
     assert (near[:, 1] < 0).sum() > (near[:, 1] > 0).sum()  # the points' rule alone would pick the left
     assert nav.target[1] < -0.1 and cmd.recovering and nav._side == -1.0
+
+
+def test_a_blocked_diffdrive_robot_turns_on_the_spot_to_face_the_route_then_plans_again():
+    """A wall across the way, its open end to the right: every path is blocked, the route goes round
+    the right end, and the diffdrive robot turns right on the spot (no reversing) until it faces the
+    route's point, then plans again. The car (Ackermann) cannot turn on the spot: it backs up."""
+    wall = np.stack([np.full(141, 0.6), np.linspace(-0.95, 6.0, 141)], axis=1)
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 1.0),
+                    config=NavigatorConfig(steering="yaw_rate"))
+    pose = (0.0, 0.0, 0.0)
+    cmd = nav.update(pose, DT, wall)
+    assert not nav.plan.ok and cmd.recovering and cmd.speed == 0.0 and cmd.steer < 0.0
+    ahead = to_child(nav.route.along(pose, nav.config.recovery.face_look_m)[None], pose)[0]
+    bearing = math.atan2(ahead[1], ahead[0])  # of the route's point 0.5 m ahead: the way into the gap
+    assert bearing < -nav.config.recovery.face_route_rad
+    ticks = 0
+    while cmd.recovering:
+        assert cmd.speed == 0.0
+        pose = (pose[0], pose[1], pose[2] + cmd.steer * DT)
+        cmd = nav.update(pose, DT, to_child(wall, pose) if ticks % 5 == 0 else None)
+        ticks += 1
+    assert cmd.stop_reason == "recovery_done" and nav.recoveries == 1
+    assert nav._recovery_attempts == 0  # a turn on the spot is not one of the bounded attempts
+    assert pose[2] == pytest.approx(bearing, abs=0.25 * DT + 1e-9)  # faces the route's point
+    car = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 1.0))
+    assert car.update((0.0, 0.0, 0.0), DT, wall).speed < 0.0
