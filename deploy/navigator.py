@@ -443,9 +443,12 @@ class Navigator:
         clear and seen), then plan again. Its paths fan out from the heading, so a gap off to the
         side that no path reaches is straight ahead once it faces the way the route goes into it."""
         r = self.config.recovery
-        if self.config.steering != "yaw_rate" or self.route is None or self.target is None or self.target is self.goal:
+        if self.config.steering != "yaw_rate" or self.route is None or self.target is self.goal:
+            return False  # the car cannot turn on the spot; with no route there is nothing to face
+        point = self.route.along(pose, r.face_look_m)
+        if point is None:
             return False
-        ahead = to_child(self.route.along(pose, r.face_look_m)[None], pose)[0]
+        ahead = to_child(point[None], pose)[0]
         bearing = math.atan2(ahead[1], ahead[0])
         if abs(bearing) <= r.face_route_rad:
             return False
@@ -454,8 +457,10 @@ class Navigator:
             return False
         self._leg, self._leg_left = "forward", abs(bearing)
         self._last_recovery_pose = None
-        self.recoveries += 1  # not an attempt: it turns on the spot, bounded by the bearing (BARN world 138:
-        return True           # after its 3 attempts the Jackal stood blocked in the open, 0.5 rad off a 0.7 m gap)
+        # not one of the bounded attempts: it stays on its spot and turns no farther than the bearing
+        # (BARN world 138: after its 3 attempts the Jackal stood blocked, 0.5 rad off a 0.7 m gap)
+        self.recoveries += 1
+        return True
 
     def _recover(self, pose, replanned: bool = False) -> NavCommand:
         """One tick of the three-point turn: reverse with the nose swinging toward the freer side,
