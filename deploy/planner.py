@@ -315,16 +315,17 @@ class Planner:
         return plan
 
     def _partial(self, blocked: Plan, points: np.ndarray) -> Plan:
-        """The least-cost path toward the blocked plan's target whose first two spans are free and
-        that the vehicle can drive, else the blocked plan itself."""
-        hits = self._swept.blocked_near(points)
-        if self.undrivable is not None:
-            hits |= self.undrivable
-        if hits.all():
-            return blocked
-        best = self.paths.best(hits[None], blocked.nearest_actor)
-        return self._plan_from("partial", blocked.nearest_actor, blocked.nearest_actor, best.choices[0], True,
-                               blocked.grid, blocked.safety_stop, blocked.candidates)
+        """The least-cost path toward the blocked plan's target that the vehicle can drive and whose
+        first two spans are free, else whose first span is, else the blocked plan itself."""
+        for lookup in (self._swept.blocked_near, self._swept.blocked_first):
+            hits = lookup(points)
+            if self.undrivable is not None:
+                hits |= self.undrivable
+            if not hits.all():
+                best = self.paths.best(hits[None], blocked.nearest_actor)
+                return self._plan_from("partial", blocked.nearest_actor, blocked.nearest_actor, best.choices[0],
+                                       True, blocked.grid, blocked.safety_stop, blocked.candidates)
+        return blocked
 
     def _direct_collides(self, plan: Plan, points: np.ndarray, near: np.ndarray) -> bool:
         if self._swept is not None:

@@ -184,7 +184,8 @@ class SweptTable:
         self.nx = int(math.ceil((allxy[:, 0].max() + reach - self.x0) / RASTER_M))
         self.ny = int(math.ceil((allxy[:, 1].max() + reach - self.y0) / RASTER_M))
         cover = [_covered_cells(p, body, self.x0, self.y0, self.nx, self.ny) for p in poses]  # [25|125|625, cells]
-        near = cover[1][idx // SECTORS] | cover[0][idx // SECTORS ** 2]  # [625, cells] the first two spans
+        first = cover[0][idx // SECTORS ** 2]  # [625, cells] the first span
+        near = cover[1][idx // SECTORS] | first  # the first two spans
         blocked = cover[2] | near
         self.n_paths = n
         # [P] how far beyond the margin a point may be and still block each path: a raster diagonal
@@ -197,6 +198,7 @@ class SweptTable:
                                  max(-self.y0, self.y0 + self.ny * RASTER_M))
         self.bits = _packed_rows(blocked)
         self.near_bits = _packed_rows(near)
+        self.first_bits = _packed_rows(first)
 
     def cells_of(self, points: np.ndarray) -> np.ndarray:
         """Flat raster cells of the points [K, 2] inside the raster (the others block nothing)."""
@@ -216,6 +218,10 @@ class SweptTable:
         """[625] whether any of the points blocks each path's first two spans (of three): the part
         the car drives before it has replanned several times (deploy.planner, "partial")."""
         return self._lookup(self.near_bits, points)
+
+    def blocked_first(self, points: np.ndarray) -> np.ndarray:
+        """[625] whether any of the points blocks each path's first span (about its first metre)."""
+        return self._lookup(self.first_bits, points)
 
     def _lookup(self, bits: np.ndarray, points: np.ndarray) -> np.ndarray:
         cells = self.cells_of(points)
