@@ -7,8 +7,8 @@ point beside the car. Otherwise take the actor whose normalized target is neares
 direction and its argmax path; if that path collides, switch to the fallback target: the actor
 path with the least curvature-plus-collision cost among the five. Beyond the paper: when all five
 collide, fall back to the exact planner; when no path is free over its whole length, take the
-best one free over its first two B-spline spans (`partial`: the car replans long before the rest);
-and when even that fails, say so (`ok` False: the car stops). Also beyond the paper: the
+best one free over its first two B-spline spans, else over its first (`partial`: the car replans
+long before the rest); and when even that fails, say so (`ok` False: the car stops). Also beyond the paper: the
 temporary target persists across replans on its side of the normalized target until the
 normalized target's path is free again; collisions are
 judged against the scan's points with the vehicle's body swept along each path (smartbsp.swept),
@@ -51,7 +51,7 @@ log = logging.getLogger(__name__)
 # direct: nothing observed; actor: the nearest actor's path; fallback_target: another actor's path;
 # exact_fallback: all five collided, the exact planner found a free path; exact: the exact planner
 # alone (no actors); partial: no path free over its whole length, the best one free over its first
-# two spans (point-exact collisions only); blocked: no free path at all.
+# two spans, else its first (point-exact collisions only); blocked: no free path at all.
 SOURCES = ("direct", "actor", "fallback_target", "exact_fallback", "exact", "partial", "blocked")
 
 
@@ -70,8 +70,9 @@ class PlannerConfig:
     stop_zone_half_width_m: float = JETRACER.width_m / 2.0 + 0.03
     exact_fallback: bool = True
     # With no path free over its whole length, take the best one whose first two B-spline spans (of
-    # three) are free ("partial"): the car drives a tenth of it before it replans, and a wide body
-    # (the Jackal) otherwise stood blocked by posts 2.5 m away with 2 m free ahead. Swept mode only.
+    # three) are free, else whose first is ("partial"): the car drives a tenth of it before it
+    # replans, and a wide body (the Jackal) otherwise stood blocked by posts 2.5 m away with 2 m free
+    # ahead. Swept mode only.
     partial_paths: bool = True
     # Drivable paths: a path whose curvature exceeds this anywhere (1/m; 0: no limit) counts as colliding.
     # Default: the JetRacer's 1 / minimum turning radius with a 10% margin (docs/planner.md)

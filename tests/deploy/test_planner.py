@@ -281,11 +281,13 @@ def plan_curvature(planner, plan):
     return planner.paths.curvature[index]
 
 
-def test_a_wall_far_ahead_leaves_a_partial_path_and_a_near_wall_none():
+@pytest.mark.parametrize("radius, free_poses", [(2.8, 801), (1.6, 401)])
+def test_a_wall_far_ahead_leaves_a_partial_path_and_a_near_wall_none(radius, free_poses):
     """An arc of posts 2.8 m out across the whole view blocks every path of the Jackal's body over
     its whole length, not over its first two spans: the plan is "partial" (ok, the car drives on and
     replans), the path's first two spans clear of every point by the body's margin (brute force
-    over the densely sampled path). At 1.2 m no path is free even so: blocked. Off: blocked."""
+    over the densely sampled path). At 1.6 m the first two spans are blocked too, and the partial
+    path is one free over its first span. At 1.2 m no path is free even so: blocked. Off: blocked."""
     from dataclasses import replace
 
     from deploy.stack import build_planner
@@ -295,10 +297,11 @@ def test_a_wall_far_ahead_leaves_a_partial_path_and_a_near_wall_none():
     planner = build_planner("exact", GridSpec(), JACKAL)
     bearings = np.radians(np.linspace(-70.0, 70.0, 141))
     ring = np.stack([np.cos(bearings), np.sin(bearings)], axis=1)
-    far = 2.8 * ring
+    far = radius * ring
     plan = planner.plan(far, (5.0, 0.0))
     assert plan.ok and plan.source == "partial" and planner._swept.blocked(far).all()
-    dense = bspline.sample(plan.control_points[None], 1201)[0][0][:801]  # the first two spans
+    assert planner._swept.blocked_near(far).all() == (free_poses == 401)
+    dense = bspline.sample(plan.control_points[None], 1201)[0][0][:free_poses]  # the first spans
     d = np.diff(dense, axis=0)
     heading = np.arctan2(d[:, 1], d[:, 0])
     body = planner.config.body

@@ -96,20 +96,28 @@ def test_line_blocks_is_the_body_driven_along_the_segment():
     np.testing.assert_array_equal(line_blocks(end, points, JET), [True, False, True, False, False])
 
 
-def test_the_near_table_is_the_body_swept_along_the_first_two_spans_only():
-    """`blocked_near` against the brute force over the parameter range [0, 2] of the three spans
-    (the first 801 of 1201 poses), within the table's bound; a point past the second span blocks
-    the whole path but not its first two spans."""
+@pytest.mark.parametrize("lookup, upto, wider",
+                         [("blocked_near", 801, "blocked"), ("blocked_first", 401, "blocked_near")])
+def test_the_partial_tables_are_the_body_swept_along_the_first_spans_only(lookup, upto, wider):
+    """`blocked_near` (`blocked_first`) against the brute force over the parameter range [0, 2]
+    ([0, 1]) of the three spans, the first 801 (401) of 1201 poses, within the table's bound; a
+    point that blocks fewer spans also blocks more of them."""
     table = swept_table_for(PATHS, JACKAL)
     rng = np.random.default_rng(5)
     points = rng.uniform([table.x0, -2.5], [3.0, 2.5], (24, 2))
-    got = np.stack([table.blocked_near(p[None]) for p in points], axis=1)
-    assert not (got & ~np.stack([table.blocked(p[None]) for p in points], axis=1)).any()  # near implies whole
+    got = np.stack([getattr(table, lookup)(p[None]) for p in points], axis=1)
+    assert not (got & ~np.stack([getattr(table, wider)(p[None]) for p in points], axis=1)).any()
     got = got[SOME]
-    distance = brute_distance(points, JACKAL, upto=801)
+    distance = brute_distance(points, JACKAL, upto=upto)
     must = distance <= JACKAL.margin_m
     assert must.any() and not (must & ~got).any()
     assert not (got & (distance > JACKAL.margin_m + table.excess[SOME][:, None])).any()
+
+
+def test_a_point_past_the_first_spans_blocks_the_whole_path_only():
+    table = swept_table_for(PATHS, JACKAL)
     straight = int(np.flatnonzero((PATHS.choices == 2).all(axis=1))[0])  # straight ahead, 3 m
     ahead = np.array([[2.9, 0.0]])
     assert table.blocked(ahead)[straight] and not table.blocked_near(ahead)[straight]
+    middle = np.array([[1.9, 0.0]])
+    assert table.blocked_near(middle)[straight] and not table.blocked_first(middle)[straight]
