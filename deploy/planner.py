@@ -3,15 +3,16 @@
 From the points of a scan and the goal, both in the planning frame (body frame, x forward, y
 left, centred on the LiDAR), build the grid. If nothing is observed (no point in the field of view
 within range, the inner radius included), head straight for the goal, unless that line passes a
-point beside the car. Otherwise take the actor whose normalized target is nearest the goal
-direction and its argmax path; if that path collides, switch to the fallback target: the actor
-path with the least curvature-plus-collision cost among the five. Beyond the paper: when all five
-collide, fall back to the exact planner; when no path is free over its whole length, take the
-best one free over its first two B-spline spans, else over its first (`partial`: the car replans
-long before the rest); and when even that fails, say so (`ok` False: the car stops). Also beyond the paper: the
-temporary target persists across replans on its side of the normalized target until the
-normalized target's path is free again; collisions are
-judged against the scan's points with the vehicle's body swept along each path (smartbsp.swept),
+point beside the car (beyond the paper, also with something in view for a goal within
+`direct_near_goal_m` nearly straight ahead whose line is free). Otherwise take the actor whose
+normalized target is nearest the goal direction and its argmax path; if that path collides,
+switch to the fallback target: the actor path with the least curvature-plus-collision cost among
+the five. Beyond the paper: when all five collide, fall back to the exact planner; when no path
+is free over its whole length, take the best one free over its first two B-spline spans, else over
+its first (`partial`: the car replans long before the rest); and when even that fails, say so
+(`ok` False: the car stops). Also beyond the paper: the temporary target persists across replans
+on its side of the normalized target until the normalized target's path is free again; collisions
+are judged against the scan's points with the vehicle's body swept along each path (smartbsp.swept),
 the cells being only what the actors see; and paths tighter than the car can turn count as
 colliding. On grids the swept table does not cover (any but the paper's 5 x 5) the cells decide,
 inflated, with the near-field check: points ahead closer than the inner radius plus the car's half
@@ -74,6 +75,12 @@ class PlannerConfig:
     # replans, and a wide body (the Jackal) otherwise stood blocked by posts 2.5 m away with 2 m free
     # ahead. Swept mode only.
     partial_paths: bool = True
+    # With something in view, head straight for a goal at most this far and within half a sector of
+    # straight ahead when the body driven along the line to it is free (point-exact collisions only;
+    # 0: off). Every grid path runs on to the last ring, so a goal before a wall (a corridor's dead
+    # end) left every path colliding and the car stopped a metre short. Less than the route's 1.5 m
+    # look-ahead (deploy.route), so its waypoints do not count as such a goal.
+    direct_near_goal_m: float = 1.25
     # Drivable paths: a path whose curvature exceeds this anywhere (1/m; 0: no limit) counts as colliding.
     # Default: the JetRacer's 1 / minimum turning radius with a 10% margin (docs/planner.md)
     max_curvature: float = CURVATURE_MARGIN / JETRACER.min_turning_radius_m
@@ -304,7 +311,7 @@ class Planner:
             safety_stop = bool(((close[:, 0] <= cfg.stop_length)
                                 & (np.abs(close[:, 1]) <= cfg.stop_zone_half_width_m)).any())
             near = close[np.hypot(close[:, 0], close[:, 1]) <= self._near_radius]
-        plan = None if observed else self._direct(goal_body, grid, safety_stop)
+        plan = None if observed and not self._goal_near(goal_body) else self._direct(goal_body, grid, safety_stop)
         if plan is None or self._direct_collides(plan, points, near):
             # something in view, or beside the car where the straight line to the goal would sweep
             plan = self._plan_grid(grid, goal_body, safety_stop, self._unit_hits(points, near))
@@ -314,6 +321,12 @@ class Planner:
         self.stats.safety_stops += int(safety_stop)
         self.stats.by_source[plan.source] += 1
         return plan
+
+    def _goal_near(self, goal_body) -> bool:
+        """The goal is near enough and straight enough ahead for the direct path, its line then checked."""
+        gx, gy = float(goal_body[0]), float(goal_body[1])
+        return (self._swept is not None and math.hypot(gx, gy) <= self.config.direct_near_goal_m
+                and abs(math.atan2(gy, gx)) <= 0.5 * self.config.spec.sector_width_rad)
 
     def _partial(self, blocked: Plan, points: np.ndarray) -> Plan:
         """The least-cost path toward the blocked plan's target that the vehicle can drive and whose

@@ -315,3 +315,30 @@ def test_a_wall_far_ahead_leaves_a_partial_path_and_a_near_wall_none(radius, fre
     off = build_planner("exact", GridSpec(), JACKAL)
     off.config = replace(off.config, partial_paths=False)  # read per cycle
     assert off.plan(far, (5.0, 0.0)).source == "blocked"
+
+
+def test_a_goal_before_a_wall_is_reached_by_the_direct_path_when_its_line_is_free():
+    """A corridor's dead end: a wall 1.9 m ahead across the whole view blocks every grid path over
+    its whole length (each runs on to 2.75 m), with the goal 1.0 m ahead. The direct path to the
+    goal is taken (without the rule: a partial path, its first metre free), and the body's front
+    at its end keeps the margin from the wall. Off to the side by more than half a sector, or
+    beyond `direct_near_goal_m`, or with a post on the line: not direct."""
+    from dataclasses import replace
+
+    from deploy.stack import build_planner
+    from smartbsp.vehicle import JETRACER
+
+    planner = build_planner("exact", GridSpec(), JETRACER)
+    wall = np.stack([np.full(201, 1.9), np.linspace(-3.0, 3.0, 201)], axis=1)
+    assert planner._swept.blocked(wall).all()
+    plan = planner.plan(wall, (1.0, 0.05))
+    assert plan.ok and plan.source == "direct" and np.hypot(*plan.path[-1]) == pytest.approx(np.hypot(1.0, 0.05))
+    body = planner.config.body
+    u = wall[:, 0] * math.cos(math.atan2(0.05, 1.0)) + wall[:, 1] * math.sin(math.atan2(0.05, 1.0))
+    assert (u - (np.hypot(1.0, 0.05) + body.front_m) > body.margin_m).all()  # the front stops short of the wall
+    assert planner.plan(wall, (1.0, 0.3)).source != "direct"  # 17 deg off: more than half a sector
+    off = build_planner("exact", GridSpec(), JETRACER)
+    off.config = replace(off.config, direct_near_goal_m=0.0)
+    assert off.plan(wall, (1.0, 0.05)).source == "partial"
+    post = np.vstack([wall, [[0.6, 0.0]]])
+    assert planner.plan(post, (1.0, 0.05)).source != "direct"
