@@ -68,8 +68,13 @@ def test_replay_with_two_actors_swapped_differs_in_a_counted_number_of_cycles(lo
     shutil.copytree(DEFAULT_MODELS, swapped)
     manifest = json.loads((swapped / "manifest.json").read_text())
     by_sector = {a["target_sector"]: a for a in manifest["actors"]}
-    for key in ("path", "sha256"):  # actor 2 (straight ahead) and actor 1 trade files
-        by_sector[1][key], by_sector[2][key] = by_sector[2][key], by_sector[1][key]
+    # the actor that decided the most cycles of the run trades files with its neighbour
+    cycles = read_log(out / "run.mcap").topic("/planner/cycle")
+    ran = [m.data["target_sector"] for m in cycles if m.data["source"] == "actor"]
+    a = max(set(ran), key=ran.count)
+    b = a - 1 if a > 0 else a + 1
+    for key in ("path", "sha256"):
+        by_sector[a][key], by_sector[b][key] = by_sector[b][key], by_sector[a][key]
     manifest.pop("merged", None)  # composed from the five files at load
     (swapped / "manifest.json").write_text(json.dumps(manifest))
     report = replay(out / "run.mcap", models=str(swapped))
