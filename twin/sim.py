@@ -32,11 +32,12 @@ from twin.world import World
 
 log = logging.getLogger(__name__)
 
-# Collision filter groups (Bullet: a pair collides when each one's group is in the other's mask).
+# Collision filter groups: a pair collides when each one's group is in the other's mask (Bullet's
+# rule; PyBullet's default is "either one's", so configure_client sets collisionFilterMode=0).
 # Only the wheels touch the ground and only the chassis touches obstacles: no chassis-ground or
 # wheel-obstacle pairs to test, and a contact with an obstacle is always the body's.
 # Ray tests run with Bullet's default filter group 1, so every body a ray must hit keeps 1 in its mask
-# (the ground is group 1 too, but static-static pairs are never tested).
+# (the ground is group 1 too: only the filter mode keeps each obstacle from pairing with it).
 GROUP_GROUND, GROUP_OBSTACLE, GROUP_CHASSIS, GROUP_WHEEL = 1, 2, 4, 8
 RAY_GROUP = 1
 
@@ -66,10 +67,12 @@ def configure_client(client, config: TwinConfig) -> None:
     client.setGravity(0.0, 0.0, -config.gravity_mps2)
     client.setTimeStep(config.timing.dt)
     # Cone friction off (Bullet's cheaper pyramid approximation): ~10% off the step time, turning
-    # radius unchanged within 0.2% (bench/twin_rtf.py).
+    # radius unchanged within 0.2% (bench/twin_rtf.py). Filter mode 0: with PyBullet's default
+    # ("either one's group in the other's mask") every obstacle paired with the ground through the
+    # ray group's bit and Bullet computed their contacts each step: 60% of a BARN world's step.
     client.setPhysicsEngineParameter(numSolverIterations=config.solver_iterations,
                                      solverResidualThreshold=config.solver_residual_threshold,
-                                     enableConeFriction=0, deterministicOverlappingPairs=1)
+                                     enableConeFriction=0, deterministicOverlappingPairs=1, collisionFilterMode=0)
 
 
 @dataclass(frozen=True)

@@ -292,3 +292,20 @@ def test_many_circles_become_compound_bodies_that_rays_and_contacts_still_see(cl
                 hit = True
                 break
         assert hit and twin.pose()[0] > 1.5 and twin.clearance() < 0.01
+
+
+@pytest.mark.parametrize("vehicle", ["jetracer", "jackal"])
+def test_obstacles_and_the_ground_are_never_a_contact_pair(client, vehicle):
+    from twin.sim import Twin, TwinConfig
+
+    # capsules stick out below the ground (bullet_world): with PyBullet's default "either mask" filter,
+    # every obstacle and the ground made a pair whose contacts Bullet computed each step
+    pillars = tuple(Circle((0.5 * i - 20.0, 1.0), 0.1) for i in range(100))
+    world = World(name="pillars", start=(0.0, 0.0, 0.0), goal=(3.0, 0.0), obstacles=pillars)
+    with Twin(world, TwinConfig(vehicle=vehicle), client=client) as twin:
+        twin.command(0.3, 0.0)
+        for _ in range(25):
+            twin.step_control()
+        assert twin.client.getContactPoints(bodyA=twin.ground_id, bodyB=twin.vehicle.body_id)  # the wheels
+        for oid in twin.obstacle_ids:
+            assert not twin.client.getContactPoints(bodyA=twin.ground_id, bodyB=oid)
