@@ -42,8 +42,8 @@ def build_obstacles(client, world: World, height: float = OBSTACLE_HEIGHT_M) -> 
     for o in world.obstacles:
         if isinstance(o, Circle) and circles:
             # A vertical capsule whose straight part spans the whole obstacle height is, for z in
-            # [0, height], exactly the cylinder; Bullet ray-casts it 3.5x faster than a cylinder
-            # (bench/twin_rtf.py). The caps stick out below the ground and above the top.
+            # [0, height], exactly the cylinder, and Bullet handles it as a segment and a radius with
+            # no extra collision margin. The caps stick out below the ground and above the top.
             shape = c.createCollisionShape(c.GEOM_CAPSULE, radius=o.radius, height=height)
             vis = c.createVisualShape(c.GEOM_CYLINDER, radius=o.radius, length=height, rgbaColor=[0.6, 0.3, 0.2, 1])
             ids.append(c.createMultiBody(0, shape, vis, basePosition=[o.center[0], o.center[1], z]))

@@ -24,6 +24,52 @@ class WorldGeometry:
         else:
             self.edge_a = self.edge_b = np.zeros((0, 2))
 
+    def ray_distances(self, origin: Sequence[float], first_angle: float, increment: float, beams: int,
+                      max_range: float) -> np.ndarray:
+        """Distance [beams] from `origin` along each ray at angle first_angle + k * increment (world
+        frame, k = 0..beams-1) to the nearest obstacle surface; inf where none lies within max_range,
+        0 for every ray when `origin` is inside an obstacle.
+
+        Exact for circles and polygon edges. Each obstacle is tested only against the rays of the
+        angular interval it subtends from `origin` (a few rays for a BARN cylinder), so a scan costs
+        one vectorised pass over those pairs instead of rays x obstacles (docs/benchmarks.md)."""
+        o = np.asarray(origin, dtype=np.float64)
+        cos_k = np.cos(first_angle + increment * np.arange(beams))
+        sin_k = np.sin(first_angle + increment * np.arange(beams))
+        best = np.full(beams, np.inf)
+        if len(self.circle_radii):
+            v = self.circle_centers - o
+            d = np.hypot(v[:, 0], v[:, 1])
+            if np.any(d <= self.circle_radii):
+                return np.zeros(beams)
+            near = np.flatnonzero(d - self.circle_radii <= max_range)
+            v, d, r = v[near], d[near], self.circle_radii[near]
+            half = np.arcsin(np.clip(r / d, 0.0, 1.0))
+            j, k = _rays_in_intervals(np.arctan2(v[:, 1], v[:, 0]) - half, 2.0 * half, first_angle, increment, beams)
+            b = v[j, 0] * cos_k[k] + v[j, 1] * sin_k[k]  # distance along the ray to the foot of the centre
+            disc = r[j] ** 2 - (d[j] ** 2 - b ** 2)
+            hit = (disc >= 0.0) & (b > 0.0)  # outside the circle: then the first crossing is ahead
+            np.minimum.at(best, k[hit], b[hit] - np.sqrt(disc[hit]))
+        if len(self.edge_a):
+            dist = point_segment_distance(o, self.edge_a, self.edge_b)[0]
+            if np.any(dist <= 1e-9) or any(points_in_polygon(o, poly)[0] for poly in self.polygons):
+                return np.zeros(beams)
+            near = np.flatnonzero(dist <= max_range)
+            w, e = self.edge_a[near] - o, self.edge_b[near] - self.edge_a[near]
+            wb = w + e
+            angle_a = np.arctan2(w[:, 1], w[:, 0])
+            span = np.angle(np.exp(1j * (np.arctan2(wb[:, 1], wb[:, 0]) - angle_a)))  # wrapped to (-pi, pi]
+            j, k = _rays_in_intervals(angle_a + np.minimum(span, 0.0), np.abs(span), first_angle, increment, beams)
+            ux, uy = cos_k[k], sin_k[k]
+            denom = ux * e[j, 1] - uy * e[j, 0]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = (w[j, 0] * e[j, 1] - w[j, 1] * e[j, 0]) / denom  # o + t u = a + s e
+                s_ = (w[j, 0] * uy - w[j, 1] * ux) / denom
+            hit = (denom != 0.0) & (t >= 0.0) & (s_ >= 0.0) & (s_ <= 1.0)
+            np.minimum.at(best, k[hit], t[hit])
+        best[best > max_range] = np.inf
+        return best
+
     def inside_any(self, points: np.ndarray) -> np.ndarray:
         p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         out = np.zeros(len(p), dtype=bool)
@@ -65,6 +111,25 @@ class WorldGeometry:
             d2 = point_segment_distance(self.edge_a, sa, sb).min()
             best = min(best, float(d1), float(d2))
         return best
+
+
+def _rays_in_intervals(start: np.ndarray, width: np.ndarray, first_angle: float, increment: float,
+                       beams: int):
+    """(interval index, ray index) pairs [P] for every ray k (angle first_angle + k * increment) that
+    may lie in an angular interval [start, start + width]; one ray of slack at each end, so that
+    rounding never drops a grazing ray (the exact test decides)."""
+    rel = np.mod(start - first_angle, 2.0 * np.pi)
+    lows, counts = [], []
+    for turn in (-2.0 * np.pi, 0.0, 2.0 * np.pi):  # the interval may wrap past either end of the scan
+        lo = np.maximum(np.floor((rel + turn) / increment).astype(np.int64), 0)
+        hi = np.minimum(np.ceil((rel + turn + width) / increment).astype(np.int64), beams - 1)
+        lows.append(lo)
+        counts.append(np.maximum(hi - lo + 1, 0))
+    lo, n = np.concatenate(lows), np.concatenate(counts)
+    interval = np.tile(np.arange(len(start)), 3)
+    j = np.repeat(interval, n)
+    k = np.repeat(lo - np.cumsum(n) + n, n) + np.arange(int(n.sum()))
+    return j, k
 
 
 def body_rectangle(pose: Sequence[float], length: float, width: float, center_x: float = 0.0) -> np.ndarray:

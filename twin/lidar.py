@@ -1,9 +1,10 @@
 """The twin's LiDAR: scan geometry (beam angles, ranges -> body-frame points, the planner's field of
-view), `rayTestBatch` ray casting from the sensor's mount pose, and range noise and dropouts.
+view), ray casting from the sensor's mount pose against the world's obstacles, and range noise and
+dropouts.
 
 The sensor's figures are smartbsp.lidar's `LidarParams`; a beam ``i`` points at ``beam_angles(params)[i]``
 in the sensor frame. A range is NaN when the beam gave no valid return (nothing within range, closer
-than the minimum range, or a dropout). Nothing here imports a simulator: the client is injected.
+than the minimum range, or a dropout). Nothing here imports a simulator.
 """
 import logging
 from typing import Optional, Sequence, Tuple
@@ -64,26 +65,6 @@ def filter_to_fov(points: np.ndarray, fov_rad: float, range_m: float,
     return pts[keep]
 
 
-def ray_endpoints(pose: Sequence[float], params: LidarParams, z: Optional[float] = None):
-    """Ray start and end points, each [beams, 3], in the world for a body pose (x, y, yaw).
-
-    Rays start at the sensor and end at max range; `z` defaults to the mount height (the car is
-    assumed level). A hit at fraction f of the ray is at range f * max_range_m.
-    """
-    sx, sy, syaw = mount_pose_world(pose, params)
-    height = params.mount_z_m if z is None else float(z)
-    world_angles = syaw + beam_angles(params)
-    starts = np.empty((params.beams, 3))
-    starts[:, 0] = sx
-    starts[:, 1] = sy
-    starts[:, 2] = height
-    ends = starts.copy()
-    ends[:, 0] += params.max_range_m * np.cos(world_angles)
-    ends[:, 1] += params.max_range_m * np.sin(world_angles)
-    return starts, ends
-
-
-
 def validate_ranges(ranges: np.ndarray, params: LidarParams) -> np.ndarray:
     """Copy of `ranges` with everything outside [min_range, max_range] (or not finite) set to NaN."""
     out = np.array(ranges, dtype=np.float64, copy=True)
@@ -108,35 +89,32 @@ def corrupt_ranges(ranges: np.ndarray, params: LidarParams, rng: np.random.Gener
     return validate_ranges(out, params)
 
 
-class BulletLidar:
-    """A planar LiDAR in an injected PyBullet client.
+class RayCastLidar:
+    """A planar LiDAR in the twin's world.
 
-    `scan(pose)` casts `params.beams` rays from the mount pose of a body at (x, y, yaw) and returns
-    ranges [beams] in the sensor's beam order (beam_angles); NaN where nothing was hit
-    within range, closer than min_range, or the beam dropped out. Noise and dropouts come from the
-    `rng` passed in (a seeded np.random.Generator); without one the scan is exact. Rays run at the
-    mount height, above the car's own collision shapes, so the car never sees itself.
+    `scan(pose)` casts `params.beams` rays from the mount pose of a body at (x, y, yaw) against the
+    obstacles of `geometry` (a twin.geometry.WorldGeometry: exact ray-circle and ray-edge crossings,
+    the obstacles' outlines at the mount height, where PyBullet's bodies are the same extruded
+    shapes) and returns ranges [beams] in the sensor's beam order (beam_angles); NaN where nothing
+    was hit within range, closer than min_range, or the beam dropped out. Noise and dropouts come
+    from the `rng` passed in (a seeded np.random.Generator); without one the scan is exact. The car
+    is not an obstacle: it never sees itself. Assign `geometry` when the world's obstacles change.
     """
 
-    def __init__(self, client, params: LidarParams, rng: Optional[np.random.Generator] = None,
-                 num_threads: int = 1):
+    def __init__(self, geometry, params: LidarParams, rng: Optional[np.random.Generator] = None):
         if rng is None and (params.range_noise_std_m > 0 or params.dropout_prob > 0):
             raise ValueError("LiDAR noise or dropouts need an np.random.Generator (rng=...)")
-        self.client = client
+        self.geometry = geometry
         self.params = params
         self.rng = rng
-        self.num_threads = num_threads
-        self.last_hit_ids = np.zeros(0, dtype=int)
 
     def exact_ranges(self, pose: Sequence[float]) -> np.ndarray:
         """Noise-free ranges [beams] (NaN for no return)."""
-        starts, ends = ray_endpoints(pose, self.params)
-        hits = self.client.rayTestBatch(starts.tolist(), ends.tolist(), numThreads=self.num_threads)
-        ids = np.fromiter((h[0] for h in hits), dtype=np.int64, count=len(hits))
-        frac = np.fromiter((h[2] for h in hits), dtype=np.float64, count=len(hits))
-        self.last_hit_ids = ids
-        ranges = np.where(ids >= 0, frac * self.params.max_range_m, np.nan)
-        return validate_ranges(ranges, self.params)
+        p = self.params
+        sx, sy, syaw = mount_pose_world(pose, p)
+        d = self.geometry.ray_distances((sx, sy), syaw + beam_angles(p)[0], p.angle_increment_rad, p.beams,
+                                        p.max_range_m)
+        return validate_ranges(np.where(np.isfinite(d), d, np.nan), p)
 
     def scan(self, pose: Sequence[float]) -> np.ndarray:
         ranges = self.exact_ranges(pose)

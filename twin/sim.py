@@ -25,7 +25,7 @@ from smartbsp.lidar import LidarParams, lidar_for_vehicle
 from smartbsp.vehicle import VEHICLES, DiffDriveParams, VehicleParams
 from twin.bullet_world import OBSTACLE_HEIGHT_M, build_ground, build_obstacles
 from twin.geometry import WorldGeometry
-from twin.lidar import BulletLidar, filter_to_fov, ranges_to_body_points
+from twin.lidar import RayCastLidar, filter_to_fov, ranges_to_body_points
 from twin.timing import Timing
 from twin.vehicle import Vehicle, make_vehicle
 from twin.world import World
@@ -36,7 +36,8 @@ log = logging.getLogger(__name__)
 # rule; PyBullet's default is "either one's", so configure_client sets collisionFilterMode=0).
 # Only the wheels touch the ground and only the chassis touches obstacles: no chassis-ground or
 # wheel-obstacle pairs to test, and a contact with an obstacle is always the body's.
-# Ray tests run with Bullet's default filter group 1, so every body a ray must hit keeps 1 in its mask
+# PyBullet ray tests (rayTest; the LiDAR casts on twin.geometry) run with filter group 1, so every body
+# a ray must hit keeps 1 in its mask
 # (the ground is group 1 too: only the filter mode keeps each obstacle from pairing with it).
 GROUP_GROUND, GROUP_OBSTACLE, GROUP_CHASSIS, GROUP_WHEEL = 1, 2, 4, 8
 RAY_GROUP = 1
@@ -142,8 +143,8 @@ class Twin:
         vehicle = cfg.vehicle if cfg.vehicle is not None else (self.world.vehicle or "jetracer")
         self.vehicle: Vehicle = make_vehicle(c, vehicle, self.world.start)
         lidar_params = cfg.lidar if cfg.lidar is not None else lidar_for_vehicle(self.vehicle.params)
-        self.lidar = BulletLidar(c, lidar_params, self.rng)
         self.geometry = WorldGeometry(self.world)
+        self.lidar = RayCastLidar(self.geometry, lidar_params, self.rng)
         self._set_collision_filters()
         self.step_count = 0
         self.watch_contacts = False  # check for obstacle contacts after every physics step
@@ -158,7 +159,7 @@ class Twin:
         self.world = dataclasses.replace(self.world, obstacles=tuple(self.world.obstacles) + tuple(obstacles))
         self.obstacle_ids += build_obstacles(self.client, added, self.config.obstacle_height_m)
         self._obstacle_set = frozenset(self.obstacle_ids)
-        self.geometry = WorldGeometry(self.world)
+        self.geometry = self.lidar.geometry = WorldGeometry(self.world)
         self._set_collision_filters()
 
     def _set_collision_filters(self) -> None:
