@@ -348,12 +348,13 @@ class Navigator:
             poses = np.stack([x, y, theta], axis=1)
         rear, front, half = r.rear_x_m - 0.03, r.front_x_m + 0.03, r.half_width_m
         pts = self._obstacles_body(pose)
-        for px, py, th in poses:
-            c, sn = math.cos(th), math.sin(th)
-            u = (pts[:, 0] - px) * c + (pts[:, 1] - py) * sn
-            v = -(pts[:, 0] - px) * sn + (pts[:, 1] - py) * c
-            if ((u >= rear) & (u <= front) & (np.abs(v) <= half)).any():
-                return False
+        # every point in the body frame of every pose along the leg, [poses, points]
+        c, sn = np.cos(poses[:, 2:3]), np.sin(poses[:, 2:3])
+        dx, dy = pts[None, :, 0] - poses[:, :1], pts[None, :, 1] - poses[:, 1:2]
+        u = dx * c + dy * sn
+        v = -dx * sn + dy * c
+        if ((u >= rear) & (u <= front) & (np.abs(v) <= half)).any():
+            return False
         if self.config.view_fov_rad >= 2.0 * math.pi:
             return True
         # ground the body moves onto: its outline at every step, outside where it stands now
@@ -371,10 +372,17 @@ class Navigator:
         views = self._views[self._views[:, 0] >= since]
         if len(views) == 0:
             return np.zeros(len(points_world), dtype=bool)
-        dx = points_world[:, None, 0] - views[None, :, 1]
-        dy = points_world[:, None, 1] - views[None, :, 2]
-        off = np.abs(wrap_angle(np.arctan2(dy, dx) - views[None, :, 3]))
-        return (off <= 0.5 * self.config.view_fov_rad).any(axis=1)
+        cos_half = math.cos(0.5 * self.config.view_fov_rad)
+
+        def in_view(pts, v):  # [points, views]: within half the fov of the view's heading
+            dx, dy = pts[:, None, 0] - v[None, :, 1], pts[:, None, 1] - v[None, :, 2]
+            return dx * np.cos(v[None, :, 3]) + dy * np.sin(v[None, :, 3]) >= cos_half * np.hypot(dx, dy)
+
+        seen = in_view(points_world, views[-1:])[:, 0]  # the newest view covers most of the ground
+        rest = np.flatnonzero(~seen)
+        if len(rest) and len(views) > 1:
+            seen[rest] = in_view(points_world[rest], views[:-1]).any(axis=1)
+        return seen
 
     def _leg_curvature(self, leg: str) -> float:
         """Signed path curvature (1/m, + turns left going forward) of a leg's arc for the car."""

@@ -159,11 +159,12 @@ class RouteMap:
                  for di, dj, _ in _STEPS]
         gi, gj = goal[0] + 1, goal[1] + 1
         target = gi * width + gj
+        diagonal = _SQRT2 - 1.0
 
-        def h(p: int) -> float:
+        def h(p: int) -> float:  # octile distance to the goal (written out again in the loop below)
             di, dj = divmod(p, width)
             di, dj = abs(di - gi), abs(dj - gj)
-            return max(di, dj) + (_SQRT2 - 1.0) * min(di, dj)
+            return di + diagonal * dj if di > dj else dj + diagonal * di
 
         origin = (start[0] + 1) * width + start[1] + 1
         best = [math.inf] * len(costs)
@@ -171,10 +172,11 @@ class RouteMap:
         best[origin] = 0.0
         frontier = [(h(origin), 0.0, origin)]
         nearest, nearest_h = origin, frontier[0][0]
+        push, pop = heapq.heappush, heapq.heappop
         expansions = 0
         inf = math.inf
         while frontier:
-            f, g, cur = heapq.heappop(frontier)
+            f, g, cur = pop(frontier)
             if cur == target:
                 break
             if g > best[cur]:
@@ -195,7 +197,9 @@ class RouteMap:
                 if ng < best[nxt]:
                     best[nxt] = ng
                     parent[nxt] = cur
-                    heapq.heappush(frontier, (ng + h(nxt), ng, nxt))
+                    di, dj = divmod(nxt, width)  # h(nxt), inline: the search's hottest line
+                    di, dj = abs(di - gi), abs(dj - gj)
+                    push(frontier, (ng + (di + diagonal * dj if di > dj else dj + diagonal * di), ng, nxt))
         else:
             return None
         cells = []

@@ -33,14 +33,15 @@ def _check_path(path: np.ndarray) -> np.ndarray:
 def nearest_on_path(path: np.ndarray, xy: Sequence[float]) -> Tuple[int, float, float]:
     """(segment index, fraction along it, distance) of the path point nearest `xy`."""
     p = _check_path(path)
-    a, b = p[:-1], p[1:]
-    ab = b - a
-    q = np.asarray(xy, dtype=np.float64)[:2]
-    denom = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18)
-    t = np.clip(np.einsum("ij,ij->i", q - a, ab) / denom, 0.0, 1.0)
-    d = np.hypot(*(a + t[:, None] * ab - q).T)
-    i = int(np.argmin(d))
-    return i, float(t[i]), float(d[i])
+    ax, ay = p[:-1, 0], p[:-1, 1]
+    ex, ey = p[1:, 0] - ax, p[1:, 1] - ay
+    qx, qy = float(xy[0]), float(xy[1])
+    t = ((qx - ax) * ex + (qy - ay) * ey) / np.maximum(ex * ex + ey * ey, 1e-18)
+    np.clip(t, 0.0, 1.0, out=t)
+    dx, dy = ax + t * ex - qx, ay + t * ey - qy
+    d2 = dx * dx + dy * dy
+    i = int(np.argmin(d2))
+    return i, float(t[i]), math.sqrt(d2[i])
 
 
 def cross_track_error(path: np.ndarray, xy: Sequence[float]) -> float:
@@ -53,13 +54,13 @@ def lookahead_point(path: np.ndarray, xy: Sequence[float], lookahead_m: float) -
     the last segment beyond the end)."""
     p = _check_path(path)
     i, t, _ = nearest_on_path(p, xy)
-    seg = np.hypot(*(p[1:] - p[:-1]).T)
-    remaining = lookahead_m + t * seg[i]
-    for j in range(i, len(seg)):
+    seg = np.hypot(*(p[i + 1:] - p[i:-1]).T)  # the segments from the nearest one on
+    remaining = lookahead_m + t * seg[0]
+    for j in range(len(seg)):
         if remaining <= seg[j] or j == len(seg) - 1:
             if seg[j] < 1e-12:
-                return p[j + 1].copy()
-            return p[j] + (p[j + 1] - p[j]) * (remaining / seg[j])
+                return p[i + j + 1].copy()
+            return p[i + j] + (p[i + j + 1] - p[i + j]) * (remaining / seg[j])
         remaining -= seg[j]
     raise AssertionError("unreachable")
 

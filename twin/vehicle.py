@@ -59,6 +59,7 @@ class BulletVehicle:
         self.body_id = client.loadURDF(urdf_path, basePosition=[0.0, 0.0, params.wheel_radius_m])
         info = client.getDynamicsInfo(self.body_id, -1)
         self._com_local = np.asarray(info[3], dtype=np.float64)  # inertial origin in base_link's frame
+        self._com = tuple(float(v) for v in info[3])
         if any(abs(q) > 1e-9 for q in info[4][:3]):
             raise ValueError(f"{urdf_path}: base inertial frame must not be rotated")
         self.joints = joint_index_map(client, self.body_id)
@@ -82,11 +83,13 @@ class BulletVehicle:
 
     def pose(self) -> Pose:
         """(x, y, yaw) of the body frame in the world."""
-        pos, orn = self.client.getBasePositionAndOrientation(self.body_id)
-        rot = np.asarray(self.client.getMatrixFromQuaternion(orn)).reshape(3, 3)
-        origin = np.asarray(pos) - rot @ self._com_local
-        yaw = math.atan2(rot[1, 0], rot[0, 0])
-        return float(origin[0]), float(origin[1]), yaw
+        pos, (qx, qy, qz, qw) = self.client.getBasePositionAndOrientation(self.body_id)
+        # the first two rows of the rotation matrix, in plain floats (called several times a tick)
+        r00, r01, r02 = 1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy - qz * qw), 2.0 * (qx * qz + qy * qw)
+        r10, r11, r12 = 2.0 * (qx * qy + qz * qw), 1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz - qx * qw)
+        lx, ly, lz = self._com
+        return (pos[0] - (r00 * lx + r01 * ly + r02 * lz), pos[1] - (r10 * lx + r11 * ly + r12 * lz),
+                math.atan2(r10, r00))
 
     def velocity(self) -> Tuple[float, float, float]:
         """(forward speed, lateral speed, yaw rate) of the body frame origin, in the body frame."""
