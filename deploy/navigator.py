@@ -13,8 +13,8 @@ of scans, kept in the odometry frame, de-duplicated and bounded in count, go to 
 each scan, so an obstacle that left the view (inside the LiDAR's minimum range, behind the car's
 body, occluded) still counts for the stop zone and the collisions; the grid stays the current scan's.
 
-Route (beyond the paper, on by default, deploy.route): the planner aims at the point 1.5 m along
-the cheapest route to the goal over the map of everything seen so far, not at the goal itself.
+Route (beyond the paper, on by default, deploy.route): the planner aims at the point 1.5 m from the
+car on the cheapest route to the goal over the map of everything seen so far, not at the goal itself.
 
 Recovery (beyond the paper, on by default): A2 is fixed straight ahead, so an obstacle close in
 front can leave none of the 625 paths free, and standing still the car would see the same scan
@@ -66,7 +66,15 @@ class RecoveryConfig:
     # never saw). Travel, not time: standing blocked, the ground behind stays seen; on the move,
     # odometry drift grows with the distance driven
     seen_m: float = 3.0
-    max_attempts: int = 3  # consecutive recoveries without a free path before staying stopped
+    max_attempts: int = 3  # consecutive recoveries without a free path before giving up the way
+    # giving up the way: the route's stretch from `refuse_from_m` to `refuse_to_m` ahead is marked
+    # on the route map as if seen occupied, so that the route goes another way, and the attempts
+    # start again; after `max_refusals` of those the vehicle stays stopped
+    max_refusals: int = 4
+    refuse_from_m: float = 0.5
+    refuse_to_m: float = 1.5
+    refuse_radius_m: float = 0.3  # marked round each point of the stretch: wider than the way's cheap lane
+    refuse_travel_m: float = 0.1  # a way is given up again only after moving (or turning) this much
     # the diffdrive robot first turns on the spot to face the route's point when it is farther than
     # this off its heading (about one 20 deg sector of the grid each side: the paths reach there)
     face_route_rad: float = 0.35
@@ -215,6 +223,8 @@ class Navigator:
         self._recovery_turn = 0.0  # the reverse leg's steering angle or yaw rate
         self._recovery_attempts = 0
         self.recoveries = 0
+        self.refusals = 0  # ways given up (_refuse_way)
+        self._refused_at_m = -math.inf  # travel_m at the latest
         self._last_recovery_pose: Optional[Tuple[float, float, float]] = None
         self._closest_inside = math.inf  # the least distance to the goal since entering the tolerance
         self.route: Optional[RouteMap] = None  # made at the first pose (deploy.route)
@@ -426,7 +436,8 @@ class Navigator:
         if self._start_facing_route(pose):
             return True
         if self._recovery_attempts >= r.max_attempts:
-            return False
+            if not self._refuse_way(pose):
+                return False
         self._side = self._freer_side(pose)
         # reversing, a left steering angle turns the nose right: steer against the wanted side
         wanted = -self._side * r.turn if self.config.steering == "ackermann" else self._side * r.turn
@@ -438,11 +449,38 @@ class Navigator:
             if self.rear_clear(pose):
                 break
         else:
+            # no way back either: give up the way ahead (the route turns elsewhere, and the diffdrive
+            # robot turns to face it at the next stop; BARN world 66: the Jackal stood blocked for
+            # 67 s, an unseen blind sector behind it)
+            self._refuse_way(pose)
             return False
         self._leg, self._leg_left = "reverse", r.distance_m
         self._last_recovery_pose = None
         self._recovery_attempts += 1
         self.recoveries += 1
+        return True
+
+    def _refuse_way(self, pose) -> bool:
+        """Give up the route's way ahead after `max_attempts` recoveries found no free path into it
+        (a gap the route passes at its costly edge that no path of the grid fits through): its
+        stretch `refuse_from_m`..`refuse_to_m` ahead is marked on the route map, the next search
+        goes round it, and the attempts start again. At most `max_refusals` times."""
+        r = self.config.recovery
+        if (self.route is None or self.route.route is None or self.refusals >= r.max_refusals
+                or self.travel_m - self._refused_at_m < r.refuse_travel_m):
+            return False
+        end = self.route.route[-1]
+        steps = np.arange(r.refuse_from_m, r.refuse_to_m + 1e-9, 0.1)
+        stretch = [p for p in (self.route.along(pose, d) for d in steps) if not np.array_equal(p, end)]
+        if not stretch:
+            return False  # the goal is that near: never mark its own cell
+        grid = np.arange(-r.refuse_radius_m, r.refuse_radius_m + 1e-9, 0.05)
+        disc = np.array([(x, y) for x in grid for y in grid if x * x + y * y <= r.refuse_radius_m ** 2])
+        self.route.add((np.array(stretch)[:, None, :] + disc[None]).reshape(-1, 2), pose)
+        self.route.expire()
+        self.refusals += 1
+        self._refused_at_m = self.travel_m
+        self._recovery_attempts = 0
         return True
 
     def _start_facing_route(self, pose) -> bool:

@@ -227,13 +227,49 @@ def test_a_yaw_rate_robots_reverse_arc_is_checked_on_the_side_it_swings_to():
 
 
 def test_recovery_gives_up_after_max_attempts():
+    """A wall that follows the car: the same scan wherever it is. Each `max_attempts` recoveries in a
+    row without a free path give up the way ahead on the route map, at most `max_refusals` times;
+    then the car stays stopped."""
     nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0))
+    r = nav.config.recovery
     pose = (0.0, 0.0, 0.0)
-    for _ in range(2000):  # a wall that follows the car: the same scan wherever it is
+    for _ in range(8000):
         cmd = nav.update(pose, DT, blocked_scan())
         pose = step(pose, cmd.speed, cmd.steer)
-    assert nav.recoveries == nav.config.recovery.max_attempts
+    assert nav.refusals == r.max_refusals and nav.recoveries == r.max_attempts * (r.max_refusals + 1)
     assert cmd.stop_reason == "blocked" and cmd.speed == 0.0
+    off = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0),
+                    config=NavigatorConfig(route=RouteConfig(enabled=False)))
+    pose = (0.0, 0.0, 0.0)
+    for _ in range(2000):  # no route, no way to give up
+        cmd = off.update(pose, DT, blocked_scan())
+        pose = step(pose, cmd.speed, cmd.steer)
+    assert off.refusals == 0 and off.recoveries == r.max_attempts
+
+
+def test_a_way_given_up_is_marked_on_the_route_map_and_the_route_goes_round_it():
+    """Blocked with no free path and nothing clear behind (a post at the car's back): the stretch of
+    the route 0.5-1.5 m ahead is marked on the route map, with `refuse_radius_m` round each point, and
+    the next route keeps out of it; the goal's own cell is never marked."""
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0))
+    r = nav.config.recovery
+    scan = np.vstack([blocked_scan(), [[-0.2, 0.0]]])  # a point just behind the car's back
+    pose = (0.0, 0.0, 0.0)
+    cmd = nav.update(pose, DT, scan)
+    before = nav.route.route.copy()
+    assert cmd.stop_reason == "blocked" and not cmd.recovering and nav.refusals == 1
+    stretch = np.array([nav.route.along(pose, d) for d in (r.refuse_from_m, 1.0, r.refuse_to_m)])
+    cells = nav.route._index(stretch)
+    assert nav.route.occupied[cells[:, 0], cells[:, 1]].all()
+    route_before_stretch = before[np.hypot(*(before - stretch[1]).T) < 0.05]
+    assert len(route_before_stretch)  # the old route ran through the stretch's middle
+    nav.update(pose, DT, scan)  # the next scan: a new search (the map changed)
+    after = nav.route.route
+    gap = np.min(np.hypot(*(after[:, None, :] - stretch[None]).transpose(2, 0, 1)), axis=1)
+    assert gap.min() >= r.refuse_radius_m - nav.route.cell_m  # round the marked discs
+    assert nav.refusals == 1  # not again before the car has moved refuse_travel_m
+    goal_cell = nav.route.cell(nav.goal)
+    assert not nav.route.occupied[goal_cell]
 
 
 def test_recovery_for_yaw_rate_robot_and_disabled():
