@@ -107,6 +107,7 @@ class PointMemory:
         self.points = np.zeros((0, 2))
         self.times = np.zeros(0)
         self.travels = np.zeros(0)
+        self._cells = np.zeros(0, dtype=np.int64)  # each point's raster cell, one point per cell
         self.complete_since_m = -math.inf
 
     def add(self, points_world: np.ndarray, time_s: float, travel_m: float = 0.0) -> None:
@@ -115,18 +116,24 @@ class PointMemory:
             return
         new = np.asarray(points_world, dtype=np.float64).reshape(-1, 2)
         new = new[np.isfinite(new).all(axis=1)]
-        pts = np.concatenate([new, self.points])  # newest first
-        times = np.concatenate([np.full(len(new), float(time_s)), self.times])
-        travels = np.concatenate([np.full(len(new), float(travel_m)), self.travels])
-        keep = (times >= time_s - c.max_age_s) | (travels > travel_m - self.keep_m)
-        pts, times, travels = pts[keep], times[keep], travels[keep]
-        cells = np.floor(pts / c.cell_m).astype(np.int64)
-        _, first = np.unique(cells[:, 0] * (1 << 32) + cells[:, 1], return_index=True)  # the newest per cell
-        first = np.sort(first)
-        if len(first) > c.max_points:
-            self.complete_since_m = max(self.complete_since_m, float(travels[first[c.max_points:]].max()))
-            first = first[:c.max_points]
-        self.points, self.times, self.travels = pts[first], times[first], travels[first]
+        ij = np.floor(new / c.cell_m).astype(np.int64)
+        cells, first = np.unique(ij[:, 0] * (1 << 32) + ij[:, 1], return_index=True)  # one per cell
+        order = np.argsort(first)  # the scan's own order
+        new, new_cells = new[first[order]], cells[order]
+        # the old points still young enough or near enough in travel, but not in a cell a new one took
+        # (the new cells are sorted: a binary search each, no sort of the whole memory)
+        keep = (self.times >= time_s - c.max_age_s) | (self.travels > travel_m - self.keep_m)
+        at = np.minimum(np.searchsorted(cells, self._cells), max(len(cells) - 1, 0))
+        if len(cells):
+            keep &= cells[at] != self._cells
+        pts = np.concatenate([new, self.points[keep]])  # newest first
+        times = np.concatenate([np.full(len(new), float(time_s)), self.times[keep]])
+        travels = np.concatenate([np.full(len(new), float(travel_m)), self.travels[keep]])
+        all_cells = np.concatenate([new_cells, self._cells[keep]])
+        if len(pts) > c.max_points:
+            self.complete_since_m = max(self.complete_since_m, float(travels[c.max_points:].max()))
+            pts, times, travels, all_cells = (a[:c.max_points] for a in (pts, times, travels, all_cells))
+        self.points, self.times, self.travels, self._cells = pts, times, travels, all_cells
 
     def recent(self, time_s: float, centre, radius: float) -> np.ndarray:
         """The remembered points younger than `max_age_s` within `radius` of `centre` (world frame)."""
