@@ -13,8 +13,8 @@ of scans, kept in the odometry frame, de-duplicated and bounded in count, go to 
 each scan, so an obstacle that left the view (inside the LiDAR's minimum range, behind the car's
 body, occluded) still counts for the stop zone and the collisions; the grid stays the current scan's.
 
-Route (beyond the paper, on by default, deploy.route): the planner aims at the point 1.5 m from the
-car on the cheapest route to the goal over the map of everything seen so far, not at the goal itself.
+Route (beyond the paper, on by default, deploy.route): the planner aims at the point 1.5 m along
+the cheapest route to the goal over the map of everything seen so far, not at the goal itself.
 
 Recovery (beyond the paper, on by default): A2 is fixed straight ahead, so an obstacle close in
 front can leave none of the 625 paths free, and standing still the car would see the same scan
@@ -271,6 +271,12 @@ class Navigator:
         target = self.route.waypoint(frame, self._clock) if self.route is not None else None
         self.target = self.goal if target is None else target
         goal = to_child(self.target[None], frame)[0]
+        if target is not None and math.dist(target, self.goal) > self.route.cell_m:
+            # a point on the way, not a place to stop at: at a bend the route brings it nearer than
+            # the look-ahead, and the planner drives straight at a goal within its direct_near_goal_m
+            reach, d = self.config.route.lookahead_m, math.hypot(goal[0], goal[1])
+            if 1e-9 < d < reach:
+                goal = goal * (reach / d)
         remembered = self._remembered(frame)
         t0 = time.perf_counter()
         plan = self.planner.plan(points, goal, remembered) if len(remembered) else self.planner.plan(points, goal)

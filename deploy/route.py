@@ -9,8 +9,8 @@ keeps a coarse occupancy grid in the odometry frame (`RouteConfig.cell_m`, every
 free). Cells within the vehicle's half width (plus margin) of a marked cell cost `blocked_cost`
 per step rather than being forbidden, so that a route exists even when the car stands close to an
 obstacle; marked cells are forbidden; a band `soft_m` beyond costs `soft_cost`, which keeps the
-route in the middle of gaps. The planner is then given the point where the route leaves the circle
-of `lookahead_m` round the car instead of the goal. The goal itself still decides arrival. On the
+route in the middle of gaps. The planner is then given the point `lookahead_m` along the route
+instead of the goal. The goal itself still decides arrival. On the
 car the search runs in a thread of its own (`background`), so that the drive loop never waits for
 it. docs/planner.md, "Route", has the rule and its limits (odometry drift smears the map; a moved
 obstacle stays marked).
@@ -114,7 +114,7 @@ class RouteMap:
         return np.pad(cost, 1, constant_values=math.inf).ravel().tolist()
 
     def waypoint(self, xy: Sequence[float], time_s: float) -> Optional[np.ndarray]:
-        """The route's point `lookahead_m` from `xy` (`beyond`), or None when no route exists. The route
+        """The point `lookahead_m` along the route from `xy`, or None when no route exists. The route
         is searched again every `period_s` (on the map as it is then): between searches the local
         planner's own collisions deal with what the map gained."""
         c = self.config
@@ -131,27 +131,7 @@ class RouteMap:
             else:
                 self.route = self._search(self.cell(xy), self.cell(self.goal))
             self._route_time = time_s
-        return self.beyond(xy, c.lookahead_m)
-
-    def beyond(self, xy: Sequence[float], radius_m: float) -> Optional[np.ndarray]:
-        """Where the latest route, from its point nearest `xy` on, first leaves the circle of
-        `radius_m` round `xy`; its end if it never does; None without a route. As the crow flies, so
-        that a bend in the route never brings the planner's target nearer than `radius_m` (the
-        planner drives straight at a goal within its `direct_near_goal_m`)."""
-        if self.route is None:
-            return None
-        route = self.route
-        here = np.asarray(xy[:2], dtype=np.float64)
-        k = int(np.argmin(((route - here) ** 2).sum(axis=1)))
-        ahead = np.concatenate([here[None], route[k + 1:]])
-        outside = np.flatnonzero(np.hypot(*(ahead - here).T) >= radius_m)
-        if len(outside) == 0:
-            return ahead[-1]
-        a, b = ahead[outside[0] - 1], ahead[outside[0]]  # a inside the circle, b on or outside it
-        e, f = b - a, a - here
-        qa, qb, qc = e @ e, 2.0 * (f @ e), f @ f - radius_m ** 2
-        t = (-qb + math.sqrt(max(qb * qb - 4.0 * qa * qc, 0.0))) / (2.0 * qa)
-        return a + t * e
+        return self.along(xy, c.lookahead_m)
 
     def expire(self) -> None:
         """Search again at the next `waypoint` call, whatever the period."""

@@ -387,8 +387,13 @@ def test_the_planner_aims_at_the_route_around_a_wall_not_at_the_goal_behind_it()
     wall = np.stack([np.full(61, 2.0), np.linspace(-1.0, 5.0, 61)], axis=1)  # x = 2, y from -1 to 5
     nav.update((0.0, 0.0, 0.0), DT, wall)
     _, goal = planner.calls[0]
-    # 1.5 m along a route of cell-to-cell steps: a little nearer as the crow flies
-    assert 1.2 <= math.hypot(*goal) <= 1.5 + 1e-9 and goal[1] < -0.5  # toward the wall's end
+    # 1.5 m along a route of cell-to-cell steps is a little nearer as the crow flies: the planner
+    # gets the route point's bearing at 1.5 m, so that the near-goal direct path never aims at it
+    frame = nav.planning_pose((0.0, 0.0, 0.0))
+    point = to_child(nav.target[None], frame)[0]
+    assert 1.2 <= math.hypot(*point) < 1.5 - 1e-3
+    assert math.hypot(*goal) == pytest.approx(1.5) and goal[1] < -0.5  # toward the wall's end
+    assert math.atan2(goal[1], goal[0]) == pytest.approx(math.atan2(point[1], point[0]))
     planner_off = RecordingPlanner()
     off = Navigator(planner_off, PurePursuitTracker(), goal_world=(6.0, 0.0),
                     config=NavigatorConfig(route=RouteConfig(enabled=False)))

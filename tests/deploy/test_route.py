@@ -136,15 +136,3 @@ def test_a_wall_across_the_way_as_long_as_the_trip_is_rounded():
         narrow.add(np.stack([np.full_like(ys, 8.0), ys], axis=1), (7.0, y))
     assert narrow.waypoint((7.0, 0.0), 0.0) is None
 
-
-def test_the_planners_point_is_where_the_route_leaves_the_look_ahead_circle():
-    """An L-shaped route with its corner 1 m ahead: measured along the route, 1.5 m would be 0.5 m
-    past the corner, 1.12 m away as the crow flies; the point where the route leaves the 1.5 m
-    circle is 1.5 m away (x = 1, y = sqrt(1.5^2 - 1)), on the route's second leg."""
-    route_map = RouteMap(RouteConfig(), (0.0, 0.0), (1.0, 3.0))
-    route_map.route = np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 0.0], [1.0, 1.0], [1.0, 2.0], [1.0, 3.0]])
-    np.testing.assert_allclose(route_map.along((0.0, 0.0), 1.5), [1.0, 0.5])
-    np.testing.assert_allclose(route_map.beyond((0.0, 0.0), 1.5), [1.0, math.sqrt(1.5 ** 2 - 1.0)])
-    np.testing.assert_allclose(route_map.beyond((0.9, 2.5), 1.5), [1.0, 3.0])  # the end lies within it
-    route_map.route = None
-    assert route_map.beyond((0.0, 0.0), 1.5) is None
