@@ -23,6 +23,7 @@ class WorldGeometry:
             self.edge_b = np.concatenate([np.roll(p, -1, axis=0) for p in self.polygons])
         else:
             self.edge_a = self.edge_b = np.zeros((0, 2))
+        self.edge_polygon = np.repeat(np.arange(len(self.polygons)), [len(p) for p in self.polygons])
 
     def ray_distances(self, origin: Sequence[float], first_angle: float, increment: float, beams: int,
                       max_range: float) -> np.ndarray:
@@ -52,7 +53,7 @@ class WorldGeometry:
             np.minimum.at(best, k[hit], b[hit] - np.sqrt(disc[hit]))
         if len(self.edge_a):
             dist = point_segment_distance(o, self.edge_a, self.edge_b)[0]
-            if np.any(dist <= 1e-9) or any(points_in_polygon(o, poly)[0] for poly in self.polygons):
+            if np.any(dist <= 1e-9) or self._inside_a_polygon(o):
                 return np.zeros(beams)
             near = np.flatnonzero(dist <= max_range)
             w, e = self.edge_a[near] - o, self.edge_b[near] - self.edge_a[near]
@@ -69,6 +70,16 @@ class WorldGeometry:
             np.minimum.at(best, k[hit], t[hit])
         best[best > max_range] = np.inf
         return best
+
+    def _inside_a_polygon(self, point: np.ndarray) -> bool:
+        """Whether `point` lies inside any polygon: points_in_polygon's even-odd rule, over every
+        polygon's edges in one pass (the crossings counted per polygon)."""
+        a, b = self.edge_a, self.edge_b
+        straddle = (a[:, 1] > point[1]) != (b[:, 1] > point[1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x_at = a[:, 0] + (point[1] - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+        crossings = np.bincount(self.edge_polygon[straddle & (point[0] < x_at)], minlength=len(self.polygons))
+        return bool(np.any(crossings % 2 == 1))
 
     def inside_any(self, points: np.ndarray) -> np.ndarray:
         p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
@@ -119,17 +130,22 @@ def _rays_in_intervals(start: np.ndarray, width: np.ndarray, first_angle: float,
     may lie in an angular interval [start, start + width]; one ray of slack at each end, so that
     rounding never drops a grazing ray (the exact test decides)."""
     rel = np.mod(start - first_angle, 2.0 * np.pi)
-    lows, counts = [], []
-    for turn in (-2.0 * np.pi, 0.0, 2.0 * np.pi):  # the interval may wrap past either end of the scan
-        lo = np.maximum(np.floor((rel + turn) / increment).astype(np.int64), 0)
-        hi = np.minimum(np.ceil((rel + turn + width) / increment).astype(np.int64), beams - 1)
-        lows.append(lo)
-        counts.append(np.maximum(hi - lo + 1, 0))
-    lo, n = np.concatenate(lows), np.concatenate(counts)
-    interval = np.tile(np.arange(len(start)), 3)
+    if abs(beams * increment - 2.0 * np.pi) < 1e-9:  # a full circle of beams: ray indices wrap round
+        lo = np.floor(rel / increment).astype(np.int64)
+        n = np.minimum(np.ceil((rel + width) / increment).astype(np.int64) - lo + 1, beams)
+        interval = np.arange(len(start))
+    else:
+        lows, counts = [], []
+        for turn in (-2.0 * np.pi, 0.0, 2.0 * np.pi):  # the interval may wrap past either end of the scan
+            lo = np.maximum(np.floor((rel + turn) / increment).astype(np.int64), 0)
+            hi = np.minimum(np.ceil((rel + turn + width) / increment).astype(np.int64), beams - 1)
+            lows.append(lo)
+            counts.append(np.maximum(hi - lo + 1, 0))
+        lo, n = np.concatenate(lows), np.concatenate(counts)
+        interval = np.tile(np.arange(len(start)), 3)
     j = np.repeat(interval, n)
     k = np.repeat(lo - np.cumsum(n) + n, n) + np.arange(int(n.sum()))
-    return j, k
+    return j, k % beams
 
 
 def body_rectangle(pose: Sequence[float], length: float, width: float, center_x: float = 0.0) -> np.ndarray:
