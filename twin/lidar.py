@@ -6,6 +6,7 @@ The sensor's figures are smartbsp.lidar's `LidarParams`; a beam ``i`` points at 
 in the sensor frame. A range is NaN when the beam gave no valid return (nothing within range, closer
 than the minimum range, or a dropout). Nothing here imports a simulator.
 """
+import functools
 import logging
 from typing import Optional, Sequence, Tuple
 
@@ -41,11 +42,20 @@ def ranges_to_body_points(ranges: np.ndarray, params: LidarParams, keep_nan: boo
     With keep_nan=False (the default) beams without a return are dropped.
     """
     r = np.asarray(ranges, dtype=np.float64)
-    a = beam_angles(params) + params.mount_yaw_rad
-    pts = np.stack([params.mount_x_m + r * np.cos(a), params.mount_y_m + r * np.sin(a)], axis=1)
+    cos_a, sin_a = _body_beam_directions(params)
+    pts = np.stack([params.mount_x_m + r * cos_a, params.mount_y_m + r * sin_a], axis=1)
     if keep_nan:
         return pts
     return pts[np.isfinite(r)]
+
+
+@functools.lru_cache(maxsize=16)
+def _body_beam_directions(params: LidarParams) -> Tuple[np.ndarray, np.ndarray]:
+    """cos and sin [beams] of each beam's direction in the body frame (read-only: shared per params)."""
+    a = beam_angles(params) + params.mount_yaw_rad
+    cos_a, sin_a = np.cos(a), np.sin(a)
+    cos_a.flags.writeable = sin_a.flags.writeable = False
+    return cos_a, sin_a
 
 
 def filter_to_fov(points: np.ndarray, fov_rad: float, range_m: float,
