@@ -79,6 +79,8 @@ class RecoveryConfig:
     # this off its heading (about one 20 deg sector of the grid each side: the paths reach there)
     face_route_rad: float = 0.35
     face_look_m: float = 0.5  # the route's point this far ahead is the one faced (the way into the gap)
+    # the diffdrive robot with nothing clear behind turns on the spot this far (rad) instead
+    spin_rad: float = 0.8
 
 
 @dataclass(frozen=True)
@@ -462,11 +464,16 @@ class Navigator:
             if self.rear_clear(pose):
                 break
         else:
-            # no way back either: give up the way ahead (the route turns elsewhere, and the diffdrive
-            # robot turns to face it at the next stop; BARN world 66: the Jackal stood blocked for
-            # 67 s, an unseen blind sector behind it)
-            self._refuse_way(pose)
-            return False
+            # no way back: the diffdrive robot turns on the spot (which also brings the ground behind
+            # it into its LiDAR's view: BARN, three of the Jackal's failures stood so for 60-80 s, the
+            # ground behind unseen in the Hokuyo's blind sector); else give up the way ahead (the
+            # route turns elsewhere, and the diffdrive robot faces it at the next stop)
+            if not self._start_spin(pose):
+                self._refuse_way(pose)
+                return False
+            self._recovery_attempts += 1
+            self.recoveries += 1
+            return True
         self._leg, self._leg_left = "reverse", r.distance_m
         self._last_recovery_pose = None
         self._recovery_attempts += 1
@@ -495,6 +502,20 @@ class Navigator:
         self._refused_at_m = self.travel_m
         self._recovery_attempts = 0
         return True
+
+    def _start_spin(self, pose) -> bool:
+        """The diffdrive robot with no reverse leg clear: turn on the spot through `spin_rad`, to
+        the chosen side or else the other, where the turn's sweep is clear and seen."""
+        r = self.config.recovery
+        if self.config.steering != "yaw_rate" or r.spin_rad <= 0.0:
+            return False
+        for side in (self._side, -self._side):
+            self._side = side
+            if self._sweep_clear(pose, "forward", r.look_m / 0.2):  # as the leg checks it (_recover)
+                self._leg, self._leg_left = "forward", r.spin_rad
+                self._last_recovery_pose = None
+                return True
+        return False
 
     def _start_facing_route(self, pose) -> bool:
         """The diffdrive robot, blocked with the route's point `face_look_m` ahead more than

@@ -439,3 +439,30 @@ def test_a_blocked_diffdrive_robot_turns_on_the_spot_to_face_the_route_then_plan
     assert pose[2] == pytest.approx(bearing, abs=0.25 * DT + 1e-9)  # faces the route's point
     car = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 1.0))
     assert car.update((0.0, 0.0, 0.0), DT, wall).speed < 0.0
+
+
+def test_a_diffdrive_robot_with_nothing_clear_behind_turns_on_the_spot():
+    """Blocked ahead with a post just behind: no reverse leg is clear, so the diffdrive robot turns on
+    the spot through `spin_rad` (one of the bounded attempts), then plans again; the car, which
+    cannot, stays stopped and gives the way up instead."""
+    from deploy.navigator import RecoveryConfig
+
+    scan = np.vstack([blocked_scan(), [[-0.2, 0.0]]])  # a point just behind the back
+    no_facing = RecoveryConfig(face_route_rad=math.pi)  # not the turn toward the route
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0),
+                    config=NavigatorConfig(steering="yaw_rate", recovery=no_facing))
+    pose = (0.0, 0.0, 0.0)
+    cmd = nav.update(pose, DT, scan)
+    assert cmd.recovering and cmd.speed == 0.0 and abs(cmd.steer) == pytest.approx(no_facing.turn)
+    assert nav._recovery_attempts == 1 and nav.refusals == 0
+    turned, ticks = 0.0, 0
+    while cmd.recovering:
+        pose = (pose[0], pose[1], pose[2] + cmd.steer * DT)
+        turned += abs(cmd.steer) * DT
+        cmd = nav.update(pose, DT, to_child(to_parent(scan, (0, 0, 0)), pose) if ticks % 5 == 0 else None)
+        ticks += 1
+    assert cmd.stop_reason == "recovery_done"
+    assert no_facing.spin_rad <= turned <= no_facing.spin_rad + no_facing.turn * DT + 1e-9
+    car = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0))
+    cmd = car.update((0.0, 0.0, 0.0), DT, scan)
+    assert cmd.stop_reason == "blocked" and not cmd.recovering and car.refusals == 1
