@@ -481,10 +481,11 @@ class Navigator:
         return True
 
     def _refuse_way(self, pose) -> bool:
-        """Give up the route's way ahead after `max_attempts` recoveries found no free path into it
-        (a gap the route passes at its costly edge that no path of the grid fits through): its
-        stretch `refuse_from_m`..`refuse_to_m` ahead is marked on the route map, the next search
-        goes round it, and the attempts start again. At most `max_refusals` times."""
+        """Give up the route's way ahead when `max_attempts` recoveries found no free path into it,
+        or no recovery can start (a gap the route passes at its costly edge that no path of the
+        grid fits through): its stretch `refuse_from_m`..`refuse_to_m` ahead is marked on the route
+        map, the next search goes round it, and the attempts start again. At most `max_refusals`
+        times, and not again before `refuse_travel_m` of travel."""
         r = self.config.recovery
         if (self.route is None or self.route.route is None or self.refusals >= r.max_refusals
                 or self.travel_m - self._refused_at_m < r.refuse_travel_m):

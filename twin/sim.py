@@ -36,9 +36,9 @@ log = logging.getLogger(__name__)
 # rule; PyBullet's default is "either one's", so configure_client sets collisionFilterMode=0).
 # Only the wheels touch the ground and only the chassis touches obstacles: no chassis-ground or
 # wheel-obstacle pairs to test, and a contact with an obstacle is always the body's.
-# PyBullet ray tests (rayTest; the LiDAR casts on twin.geometry) run with filter group 1, so every body
-# a ray must hit keeps 1 in its mask
-# (the ground is group 1 too: only the filter mode keeps each obstacle from pairing with it).
+# PyBullet's own ray tests (rayTest; the twin's LiDAR casts on twin.geometry instead) run with filter
+# group 1, so every obstacle keeps 1 in its mask; the ground is group 1 too, and only the filter mode
+# keeps each obstacle from pairing with it.
 GROUP_GROUND, GROUP_OBSTACLE, GROUP_CHASSIS, GROUP_WHEEL = 1, 2, 4, 8
 RAY_GROUP = 1
 
