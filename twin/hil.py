@@ -212,7 +212,10 @@ def _shut_down(hw: TwinHardware, vehicle: Optional[VehicleSide], emulators: Opti
                 log.error("HIL: the drive loop did not stop within 10 s")
         if hw.alive:
             deadline = time.monotonic() + 1.5
-            while time.monotonic() < deadline and (hw.board_command != (0.0, 0.0) or abs(hw.state.speed) > 0.005):
+            # at rest: stopped, and the steering centred (it slews at its rate limit, which can take
+            # longer than the braking when the car stopped mid-turn)
+            while time.monotonic() < deadline and (hw.board_command != (0.0, 0.0) or abs(hw.state.speed) > 0.005
+                                                   or getattr(hw.twin.vehicle, "steer", 0.0) != 0.0):
                 time.sleep(0.02)
             out["stopped_by_vehicle"] = hw.board_command == (0.0, 0.0)
         hw.command_stop()
