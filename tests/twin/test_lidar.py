@@ -201,7 +201,7 @@ def test_ray_caster_agrees_with_pybullets_ray_test_on_the_twins_bodies(client):
                     grazing |= np.any((along > 0) & (across >= low) & (across < high), axis=1)
                 both = np.isfinite(ours) & np.isfinite(bullet) & ~grazing
                 square = both & (facing > math.cos(math.radians(75)))
-                offsets.append((np.abs(ours - bullet) * facing)[square])
+                offsets.append(np.abs(ours[square] - bullet[square]) * facing[square])
                 disagreed += int(np.sum((np.isfinite(ours) != np.isfinite(bullet)) & ~grazing))
     offsets = np.concatenate(offsets)
     assert len(offsets) > 5000 and disagreed <= 0.005 * len(offsets)
