@@ -216,13 +216,22 @@ class RouteMap:
 
 
 def _dilate(mask: np.ndarray, radius_cells: float) -> np.ndarray:
-    """Cells within `radius_cells` (centre to centre) of a True cell."""
+    """Cells within `radius_cells` (centre to centre) of a True cell. Row by row: the mask dilated
+    along its rows by the disc's half-width w at each row offset di, shifted by di (about 4 r
+    array passes instead of one per cell of the disc)."""
     r = int(math.floor(radius_cells))
-    out = mask.copy()
-    nx, ny = mask.shape
+    nx = mask.shape[0]
+    along = [mask]  # along[w]: dilated along the rows by w cells
+    for _ in range(r):
+        prev = along[-1]
+        grown = prev.copy()
+        grown[:, 1:] |= prev[:, :-1]
+        grown[:, :-1] |= prev[:, 1:]
+        along.append(grown)
+    out = np.zeros_like(mask)
     for di in range(-r, r + 1):
-        for dj in range(-r, r + 1):
-            if (di or dj) and di * di + dj * dj <= radius_cells * radius_cells:
-                out[max(di, 0):nx + min(di, 0), max(dj, 0):ny + min(dj, 0)] |= \
-                    mask[max(-di, 0):nx + min(-di, 0), max(-dj, 0):ny + min(-dj, 0)]
+        w = 0
+        while (w + 1) * (w + 1) + di * di <= radius_cells * radius_cells:
+            w += 1  # the largest dj with di^2 + dj^2 <= radius^2
+        out[max(di, 0):nx + min(di, 0)] |= along[w][max(-di, 0):nx + min(-di, 0)]
     return out

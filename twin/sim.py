@@ -12,6 +12,7 @@ A closed loop drives it like this (see twin/closed_loop.py)::
 """
 import contextlib
 import ctypes
+import functools
 import logging
 import math
 import os
@@ -168,7 +169,9 @@ class Twin:
         # its wheels are its outermost parts, so they keep colliding with obstacles. The JetRacer's
         # (sphere) wheels lie inside its body outline: only its chassis meets obstacles.
         diffdrive = isinstance(self.vehicle.params, DiffDriveParams)
-        self._contact_link = None if diffdrive else -1
+        # bound once: a BulletClient makes a new partial on every attribute access (~1.7 us a call)
+        only_chassis = {} if diffdrive else {"linkIndexA": -1}
+        self._contact_points = functools.partial(c.getContactPoints, bodyA=body, **only_chassis)
         c.setCollisionFilterGroupMask(self.ground_id, -1, GROUP_GROUND,
                                       GROUP_WHEEL | (GROUP_CHASSIS if diffdrive else 0))
         for oid in self.obstacle_ids:
@@ -248,11 +251,7 @@ class Twin:
     # -- outcome ---------------------------------------------------------------------------------
     def contacts(self) -> List[int]:
         """Ids of obstacle bodies in contact with the vehicle (PyBullet contact points, ground excluded)."""
-        if self._contact_link is None:
-            pts = self.client.getContactPoints(bodyA=self.vehicle.body_id)
-        else:
-            pts = self.client.getContactPoints(bodyA=self.vehicle.body_id, linkIndexA=self._contact_link)
-        return sorted({p[2] for p in pts if p[2] in self._obstacle_set})
+        return sorted({p[2] for p in self._contact_points() if p[2] in self._obstacle_set})
 
     def collided(self) -> bool:
         return bool(self.contacts())

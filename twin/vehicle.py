@@ -6,6 +6,7 @@ Poses are the body frame (smartbsp/frames.py) projected on the ground: (x, y, ya
 that `pose()` traces. Commands are clamped to the params' limits and rate-limited every physics
 step by `apply(dt)`, which the owner calls before each `stepSimulation`.
 """
+import functools
 import logging
 import math
 from typing import Dict, Iterable, Optional, Sequence, Tuple, Union
@@ -63,6 +64,9 @@ class BulletVehicle:
         if any(abs(q) > 1e-9 for q in info[4][:3]):
             raise ValueError(f"{urdf_path}: base inertial frame must not be rotated")
         self.joints = joint_index_map(client, self.body_id)
+        # bound once: a BulletClient makes a new partial on every attribute access (~1.7 us a call)
+        self._base_pose = functools.partial(client.getBasePositionAndOrientation, self.body_id)
+        self._motors = functools.partial(client.setJointMotorControlArray, self.body_id)
         self.set_pose(pose)
 
     # -- state -----------------------------------------------------------------------------------
@@ -83,7 +87,7 @@ class BulletVehicle:
 
     def pose(self) -> Pose:
         """(x, y, yaw) of the body frame in the world."""
-        pos, (qx, qy, qz, qw) = self.client.getBasePositionAndOrientation(self.body_id)
+        pos, (qx, qy, qz, qw) = self._base_pose()
         # the first two rows of the rotation matrix, in plain floats (called several times a tick)
         r00, r01, r02 = 1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy - qz * qw), 2.0 * (qx * qz + qy * qw)
         r10, r11, r12 = 2.0 * (qx * qy + qz * qw), 1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz - qx * qw)
@@ -173,11 +177,10 @@ class AckermannCar(BulletVehicle):
         diff = p.track_m * math.tan(self.steer) / (2.0 * p.wheelbase_m)
         w = self.speed / p.wheel_radius_m
         c = self.client
-        c.setJointMotorControlArray(self.body_id, list(self._steer_idx), c.POSITION_CONTROL,
-                                    targetPositions=[left, right], forces=[self.STEER_TORQUE_NM] * 2)
-        c.setJointMotorControlArray(self.body_id, list(self._drive_idx), c.VELOCITY_CONTROL,
-                                    targetVelocities=[w * (1.0 - diff), w * (1.0 + diff)],
-                                    forces=[self.DRIVE_TORQUE_NM] * 2)
+        self._motors(list(self._steer_idx), c.POSITION_CONTROL, targetPositions=[left, right],
+                     forces=[self.STEER_TORQUE_NM] * 2)
+        self._motors(list(self._drive_idx), c.VELOCITY_CONTROL, targetVelocities=[w * (1.0 - diff), w * (1.0 + diff)],
+                     forces=[self.DRIVE_TORQUE_NM] * 2)
 
 
 class DiffDriveRobot(BulletVehicle):
@@ -219,8 +222,8 @@ class DiffDriveRobot(BulletVehicle):
         self._sent = sent
         wl, wr = diffdrive_wheel_speeds(self.speed, self.yaw_rate, p.wheelbase_m, p.wheel_radius_m)
         c = self.client
-        c.setJointMotorControlArray(self.body_id, list(self._wheel_idx), c.VELOCITY_CONTROL,
-                                    targetVelocities=[wl, wr], forces=[p.drive_torque_nm] * 2)
+        self._motors(list(self._wheel_idx), c.VELOCITY_CONTROL, targetVelocities=[wl, wr],
+                     forces=[p.drive_torque_nm] * 2)
 
 
 Vehicle = Union[AckermannCar, DiffDriveRobot]

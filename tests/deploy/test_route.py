@@ -136,3 +136,17 @@ def test_a_wall_across_the_way_as_long_as_the_trip_is_rounded():
         narrow.add(np.stack([np.full_like(ys, 8.0), ys], axis=1), (7.0, y))
     assert narrow.waypoint((7.0, 0.0), 0.0) is None
 
+
+
+@pytest.mark.parametrize("radius", [0.0, 1.0, 1.4, 1.5, 2.0, 2.7, 4.4, 5.0])
+def test_the_cost_maps_dilation_is_every_cell_within_the_radius_of_a_marked_one(radius):
+    """Against the brute force: a cell is dilated when some marked cell's centre lies within
+    `radius` cells of its own (the disc of the vehicle's clearance and the soft band)."""
+    from deploy.route import _dilate
+
+    mask = np.random.default_rng(int(radius * 10)).random((23, 31)) < 0.04
+    marked = np.argwhere(mask)
+    cells = np.argwhere(np.ones_like(mask))
+    d2 = ((cells[:, None, :] - marked[None, :, :]) ** 2).sum(axis=-1)
+    expected = (d2 <= radius * radius).any(axis=1).reshape(mask.shape)
+    np.testing.assert_array_equal(_dilate(mask, radius), expected)
