@@ -135,7 +135,9 @@ def test_silent_board_and_bad_frames(board, channel):
             bridge.check()
             bridge.send_command(0.2, 0.0)
             sent.append(tick(bridge, clock, status=False))
-            assert len(sent) <= SILENT_PERIODS
+            # one status may still be on its way when the board goes silent: the window starts at the
+            # last status the bridge read (checked exactly below)
+            assert len(sent) <= SILENT_PERIODS + 1
         # held on the first frame more than status_timeout_s after the board's last status
         assert sent[-1].reason == "no_status" and sent[-1].speed == 0.0
         assert sent[-1].timestamp - bridge.odometry.timestamp == SILENT_PERIODS * FAKE.command_period_s

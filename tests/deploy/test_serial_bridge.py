@@ -135,7 +135,9 @@ def test_silent_board_is_reported_and_the_car_held_until_a_fresh_command(board):
             bridge.check()
             bridge.send_command(0.2, 0.0)  # the planner keeps going...
             sent.append(tick(bridge, clock, status=False))
-            assert len(sent) <= SILENT_PERIODS
+            # one status may still be on its way when the board goes silent: the window starts at the
+            # last status the bridge read (checked exactly below)
+            assert len(sent) <= SILENT_PERIODS + 1
         # held on the first frame more than status_timeout_s after the board's last status
         assert sent[-1].reason == "no_status" and (sent[-1].speed, sent[-1].steer) == (0.0, 0.0)
         assert sent[-1].timestamp - bridge.odometry.timestamp == SILENT_PERIODS * FAKE.command_period_s
