@@ -450,9 +450,8 @@ class Navigator:
             return False
         if self._start_facing_route(pose):
             return True
-        if self._recovery_attempts >= r.max_attempts:
-            if not self._refuse_way(pose):
-                return False
+        if self._recovery_attempts >= r.max_attempts and not self._refuse_way(pose):
+            return False
         self._side = self._freer_side(pose)
         # reversing, a left steering angle turns the nose right: steer against the wanted side
         wanted = -self._side * r.turn if self.config.steering == "ackermann" else self._side * r.turn
@@ -462,6 +461,8 @@ class Navigator:
         for turn in (wanted, 0.0, -wanted):
             self._recovery_turn = turn
             if self.rear_clear(pose):
+                self._leg, self._leg_left = "reverse", r.distance_m
+                self._last_recovery_pose = None
                 break
         else:
             # no way back: the diffdrive robot turns on the spot (which also brings the ground behind
@@ -471,11 +472,6 @@ class Navigator:
             if not self._start_spin(pose):
                 self._refuse_way(pose)
                 return False
-            self._recovery_attempts += 1
-            self.recoveries += 1
-            return True
-        self._leg, self._leg_left = "reverse", r.distance_m
-        self._last_recovery_pose = None
         self._recovery_attempts += 1
         self.recoveries += 1
         return True

@@ -79,7 +79,8 @@ class PlannerConfig:
     # straight ahead when the body driven along the line to it is free (point-exact collisions only;
     # 0: off). Every grid path runs on to the last ring, so a goal before a wall (a corridor's dead
     # end) left every path colliding and the car stopped a metre short. Less than the route's 1.5 m
-    # look-ahead (deploy.route), so its waypoints do not count as such a goal.
+    # look-ahead (deploy.route), at which the navigator gives a route point's bearing, so its
+    # waypoints do not count as such a goal.
     direct_near_goal_m: float = 1.25
     # Drivable paths: a path whose curvature exceeds this anywhere (1/m; 0: no limit) counts as colliding.
     # Default: the JetRacer's 1 / minimum turning radius with a 10% margin (docs/planner.md)

@@ -35,8 +35,8 @@ class WorldGeometry:
         angular interval it subtends from `origin` (a few rays for a BARN cylinder), so a scan costs
         one vectorised pass over those pairs instead of rays x obstacles (docs/benchmarks.md)."""
         o = np.asarray(origin, dtype=np.float64)
-        cos_k = np.cos(first_angle + increment * np.arange(beams))
-        sin_k = np.sin(first_angle + increment * np.arange(beams))
+        angles = first_angle + increment * np.arange(beams)
+        cos_k, sin_k = np.cos(angles), np.sin(angles)
         best = np.full(beams, np.inf)
         if len(self.circle_radii):
             v = self.circle_centers - o

@@ -59,8 +59,7 @@ class BulletVehicle:
         self.urdf_path = urdf_path
         self.body_id = client.loadURDF(urdf_path, basePosition=[0.0, 0.0, params.wheel_radius_m])
         info = client.getDynamicsInfo(self.body_id, -1)
-        self._com_local = np.asarray(info[3], dtype=np.float64)  # inertial origin in base_link's frame
-        self._com = tuple(float(v) for v in info[3])
+        self._com = tuple(float(v) for v in info[3])  # inertial origin in base_link's frame
         if any(abs(q) > 1e-9 for q in info[4][:3]):
             raise ValueError(f"{urdf_path}: base inertial frame must not be rotated")
         self.joints = joint_index_map(client, self.body_id)
@@ -74,7 +73,7 @@ class BulletVehicle:
         """Teleport to (x, y, yaw) on the ground, at rest, with commands zeroed."""
         x, y, yaw = float(pose[0]), float(pose[1]), float(pose[2])
         c, s = math.cos(yaw), math.sin(yaw)
-        lx, ly, lz = self._com_local
+        lx, ly, lz = self._com
         com = [x + c * lx - s * ly, y + s * lx + c * ly, self.params.wheel_radius_m + lz]
         self.client.resetBasePositionAndOrientation(self.body_id, com, self.client.getQuaternionFromEuler([0, 0, yaw]))
         self.client.resetBaseVelocity(self.body_id, [0, 0, 0], [0, 0, 0])
@@ -100,7 +99,7 @@ class BulletVehicle:
         pos, orn = self.client.getBasePositionAndOrientation(self.body_id)
         lin, ang = self.client.getBaseVelocity(self.body_id)
         rot = np.asarray(self.client.getMatrixFromQuaternion(orn)).reshape(3, 3)
-        v_origin = np.asarray(lin) + np.cross(np.asarray(ang), -(rot @ self._com_local))
+        v_origin = np.asarray(lin) + np.cross(np.asarray(ang), -(rot @ np.asarray(self._com)))
         v_body = rot.T @ v_origin
         return float(v_body[0]), float(v_body[1]), float(ang[2])
 
