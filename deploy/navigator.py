@@ -28,6 +28,7 @@ stopped; then it plans again. The diffdrive robot, blocked with the route's poin
 first turns on the spot to face it (`face_route_rad`). Pass the whole scan, not only the planner's
 field of view.
 """
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -35,7 +36,7 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
-from smartbsp.frames import compose, to_child, to_parent, wrap_angle
+from smartbsp.frames import compose, finite_rows, to_child, to_parent, within, wrap_angle
 from smartbsp.vehicle import JETRACER
 
 from .planner import Plan, Planner
@@ -106,49 +107,57 @@ class PointMemory:
     def __init__(self, config: MemoryConfig = MemoryConfig(), keep_m: float = 0.0):
         self.config = config
         self.keep_m = keep_m
-        self.points = np.zeros((0, 2))
-        self.times = np.zeros(0)
-        self.travels = np.zeros(0)
+        self._rows = np.zeros((0, 4))  # x, y (world), time, travel: one array, one copy per scan
         self._cells = np.zeros(0, dtype=np.int64)  # each point's raster cell, one point per cell
         self.complete_since_m = -math.inf
+
+    @property
+    def points(self) -> np.ndarray:
+        return self._rows[:, :2]
+
+    @property
+    def times(self) -> np.ndarray:
+        return self._rows[:, 2]
+
+    @property
+    def travels(self) -> np.ndarray:
+        return self._rows[:, 3]
 
     def add(self, points_world: np.ndarray, time_s: float, travel_m: float = 0.0) -> None:
         c = self.config
         if c.max_age_s <= 0.0:
             return
-        new = np.asarray(points_world, dtype=np.float64).reshape(-1, 2)
-        new = new[np.isfinite(new).all(axis=1)]
+        new = finite_rows(points_world)
         ij = np.floor(new / c.cell_m).astype(np.int64)
         cells, first = np.unique(ij[:, 0] * (1 << 32) + ij[:, 1], return_index=True)  # one per cell
         order = np.argsort(first)  # the scan's own order
-        new, new_cells = new[first[order]], cells[order]
+        new_cells = cells[order]
         # the old points still young enough or near enough in travel, but not in a cell a new one took
         # (the new cells are sorted: a binary search each, no sort of the whole memory)
-        keep = (self.times >= time_s - c.max_age_s) | (self.travels > travel_m - self.keep_m)
+        old = self._rows
+        keep = (old[:, 2] >= time_s - c.max_age_s) | (old[:, 3] > travel_m - self.keep_m)
         at = np.minimum(np.searchsorted(cells, self._cells), max(len(cells) - 1, 0))
         if len(cells):
             keep &= cells[at] != self._cells
-        pts = np.concatenate([new, self.points[keep]])  # newest first
-        times = np.concatenate([np.full(len(new), float(time_s)), self.times[keep]])
-        travels = np.concatenate([np.full(len(new), float(travel_m)), self.travels[keep]])
-        all_cells = np.concatenate([new_cells, self._cells[keep]])
-        if len(pts) > c.max_points:
-            self.complete_since_m = max(self.complete_since_m, float(travels[c.max_points:].max()))
-            pts, times, travels, all_cells = (a[:c.max_points] for a in (pts, times, travels, all_cells))
-        self.points, self.times, self.travels, self._cells = pts, times, travels, all_cells
+        kept = np.flatnonzero(keep)
+        rows = np.empty((len(new_cells) + len(kept), 4))  # newest first
+        rows[:len(new_cells), :2] = new.take(first[order], axis=0)
+        rows[:len(new_cells), 2] = time_s
+        rows[:len(new_cells), 3] = travel_m
+        rows[len(new_cells):] = old.take(kept, axis=0)
+        all_cells = np.concatenate([new_cells, self._cells.take(kept)])
+        if len(rows) > c.max_points:
+            self.complete_since_m = max(self.complete_since_m, float(rows[c.max_points:, 3].max()))
+            rows, all_cells = rows[:c.max_points], all_cells[:c.max_points]
+        self._rows, self._cells = rows, all_cells
 
     def recent(self, time_s: float, centre, radius: float) -> np.ndarray:
         """The remembered points younger than `max_age_s` within `radius` of `centre` (world frame)."""
-        return self._within(self.points[self.times >= time_s - self.config.max_age_s], centre, radius)
+        return within(self.points.compress(self.times >= time_s - self.config.max_age_s, axis=0), centre, radius)
 
     def near(self, centre, radius: float) -> np.ndarray:
         """Every remembered point within `radius` of `centre`: the recovery's view."""
-        return self._within(self.points, centre, radius)
-
-    @staticmethod
-    def _within(pts: np.ndarray, centre, radius: float) -> np.ndarray:
-        d = pts - np.asarray(centre[:2], dtype=np.float64)
-        return pts[(d * d).sum(axis=1) <= radius * radius]
+        return within(self.points, centre, radius)
 
 
 @dataclass(frozen=True)
@@ -223,7 +232,7 @@ class Navigator:
         self._clock = 0.0
         self._path_length = 0.0
         self._driven = 0.0
-        self._last_xy: Optional[np.ndarray] = None
+        self._last_xy: Optional[Tuple[float, float]] = None
         self._since_scan = 0.0
         self._scan_world: Optional[np.ndarray] = None  # the latest scan's points, odometry frame
         self._leg = None  # recovery: "reverse" or "forward" while recovering, else None
@@ -296,9 +305,9 @@ class Navigator:
         """One control tick. `scan_points_body`: the latest scan's points in the body frame, taken
         at `scan_pose` (default: `pose`), or None when no new scan arrived since the last tick."""
         self._clock += dt
-        xy = np.asarray(pose[:2], dtype=np.float64)
+        xy = (float(pose[0]), float(pose[1]))
         if self._last_xy is not None:
-            step = float(np.hypot(*(xy - self._last_xy)))
+            step = float(np.hypot(xy[0] - self._last_xy[0], xy[1] - self._last_xy[1]))
             self._driven += step
             self.travel_m += step + TURN_TRAVEL_M * abs(wrap_angle(float(pose[2]) - self._last_yaw))
         self._last_xy, self._last_yaw = xy, float(pose[2])
@@ -313,8 +322,7 @@ class Navigator:
         at = pose if scan_pose is None else scan_pose
         scan_world = None
         if scan_points_body is not None:
-            body = np.asarray(scan_points_body, dtype=np.float64).reshape(-1, 2)
-            scan_world = to_parent(body[np.isfinite(body).all(axis=1)], at)
+            scan_world = to_parent(finite_rows(scan_points_body), at)
             lidar = self.planning_pose(at)
             if self.route is not None:  # the route is searched on a map that has this scan
                 self.route.add(scan_world, lidar)
@@ -324,9 +332,7 @@ class Navigator:
         if scan_world is not None:
             # remembered after planning: the planner gets this scan as the scan, older ones as memory
             self._scan_world = scan_world
-            d = scan_world - np.asarray(lidar[:2])
-            self.memory.add(scan_world[(d * d).sum(axis=1) <= self.config.memory.radius_m ** 2], self._clock,
-                            self.travel_m)
+            self.memory.add(within(scan_world, lidar, self.config.memory.radius_m), self._clock, self.travel_m)
             view = np.array([self.travel_m, lidar[0], lidar[1], lidar[2] + self.config.view_yaw_rad])
             views = self._views[self._views[:, 0] >= self.travel_m - self.config.recovery.seen_m]
             if len(views) >= 2 and self.travel_m - views[-2, 0] < VIEW_STEP_M:
@@ -372,7 +378,11 @@ class Navigator:
                 y = np.where(abs(k) > 1e-9, (1.0 - np.cos(theta)) / k, 0.0)
             poses = np.stack([x, y, theta], axis=1)
         rear, front, half = r.rear_x_m - 0.03, r.front_x_m + 0.03, r.half_width_m
-        pts = self._obstacles_body(pose)
+        # only points the body can reach: each pose lies within the leg's arc length of this one
+        # (none for a turn on the spot), and the body within its farthest corner of its pose
+        travel = 0.0 if leg == "forward" and self.config.steering == "yaw_rate" else abs(length)
+        reach = travel + math.hypot(max(abs(rear), abs(front)), half) + 0.01
+        pts = within(self._obstacles_body(pose), (0.0, 0.0), reach)
         # every point in the body frame of every pose along the leg, [poses, points]
         c, sn = np.cos(poses[:, 2:3]), np.sin(poses[:, 2:3])
         dx, dy = pts[None, :, 0] - poses[:, :1], pts[None, :, 1] - poses[:, 1:2]
@@ -398,15 +408,17 @@ class Navigator:
         if len(views) == 0:
             return np.zeros(len(points_world), dtype=bool)
         cos_half = math.cos(0.5 * self.config.view_fov_rad)
-
-        def in_view(pts, v):  # [points, views]: within half the fov of the view's heading
-            dx, dy = pts[:, None, 0] - v[None, :, 1], pts[:, None, 1] - v[None, :, 2]
-            return dx * np.cos(v[None, :, 3]) + dy * np.sin(v[None, :, 3]) >= cos_half * np.hypot(dx, dy)
-
-        seen = in_view(points_world, views[-1:])[:, 0]  # the newest view covers most of the ground
-        rest = np.flatnonzero(~seen)
-        if len(rest) and len(views) > 1:
-            seen[rest] = in_view(points_world[rest], views[:-1]).any(axis=1)
+        cos_v, sin_v = np.cos(views[:, 3]), np.sin(views[:, 3])
+        x, y = points_world[:, 0], points_world[:, 1]
+        seen = np.zeros(len(points_world), dtype=bool)
+        rest = np.arange(len(points_world))  # the points no view has covered yet
+        for v in range(len(views) - 1, -1, -1):  # newest first: it covers most of the ground
+            dx, dy = x.take(rest) - views[v, 1], y.take(rest) - views[v, 2]
+            inside = dx * cos_v[v] + dy * sin_v[v] >= cos_half * np.hypot(dx, dy)
+            seen[rest.compress(inside)] = True
+            rest = rest.compress(~inside)
+            if len(rest) == 0:
+                break
         return seen
 
     def _leg_curvature(self, leg: str) -> float:
@@ -569,10 +581,14 @@ class Navigator:
         return NavCommand(-r.speed_mps, self._recovery_turn, None, replanned, self.plan, True)
 
 
+@functools.lru_cache(maxsize=8)
 def _rectangle_outline(rear: float, front: float, half: float, step: float) -> np.ndarray:
-    """Points at most `step` apart around the rectangle [rear, front] x [-half, half]."""
+    """Points at most `step` apart around the rectangle [rear, front] x [-half, half] (read-only:
+    cached, the recovery asks for the same one every tick)."""
     nu = max(int(math.ceil((front - rear) / step)), 1) + 1
     nv = max(int(math.ceil(2.0 * half / step)), 1) + 1
     u, v = np.linspace(rear, front, nu), np.linspace(-half, half, nv)
-    return np.concatenate([np.stack([u, np.full(nu, -half)], 1), np.stack([u, np.full(nu, half)], 1),
-                           np.stack([np.full(nv, rear), v], 1), np.stack([np.full(nv, front), v], 1)])
+    outline = np.concatenate([np.stack([u, np.full(nu, -half)], 1), np.stack([u, np.full(nu, half)], 1),
+                              np.stack([np.full(nv, rear), v], 1), np.stack([np.full(nv, front), v], 1)])
+    outline.flags.writeable = False
+    return outline

@@ -22,6 +22,8 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from smartbsp.frames import within
+
 
 @dataclass(frozen=True)
 class RouteConfig:
@@ -91,14 +93,13 @@ class RouteMap:
 
     def add(self, points_world: np.ndarray, lidar_xy: Sequence[float]) -> None:
         """Mark the cells of the points within `max_range_m` of the LiDAR at `lidar_xy`."""
-        pts = np.asarray(points_world, dtype=np.float64).reshape(-1, 2)
-        d = pts - np.asarray(lidar_xy[:2], dtype=np.float64)
-        pts = pts[(d * d).sum(axis=1) <= self.config.max_range_m ** 2]
-        ij = self._index(pts)
-        inside = (ij >= 0).all(axis=1) & (ij[:, 0] < self.shape[0]) & (ij[:, 1] < self.shape[1])
-        ij = ij[inside]
-        if len(ij) and not self.occupied[ij[:, 0], ij[:, 1]].all():
-            self.occupied[ij[:, 0], ij[:, 1]] = True
+        ij = self._index(within(points_world, lidar_xy, self.config.max_range_m))
+        i, j = ij[:, 0], ij[:, 1]
+        inside = (i >= 0) & (j >= 0) & (i < self.shape[0]) & (j < self.shape[1])
+        flat = i.compress(inside) * self.shape[1] + j.compress(inside)
+        cells = self.occupied.reshape(-1)  # a view: marking it marks the map
+        if len(flat) and not cells.take(flat).all():
+            cells[flat] = True
             self._costs = None
 
     def _cell_costs(self) -> List[float]:
@@ -142,7 +143,8 @@ class RouteMap:
         if self.route is None:
             return None
         route = self.route
-        k = int(np.argmin(((route - np.asarray(xy[:2])) ** 2).sum(axis=1)))
+        dx, dy = route[:, 0] - xy[0], route[:, 1] - xy[1]
+        k = int(np.argmin(dx * dx + dy * dy))
         ahead = np.concatenate([np.asarray(xy[:2], dtype=np.float64)[None], route[k + 1:]])
         run = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(ahead, axis=0).T))])
         if run[-1] <= distance_m:

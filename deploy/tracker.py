@@ -37,10 +37,10 @@ def nearest_on_path(path: np.ndarray, xy: Sequence[float]) -> Tuple[int, float, 
     ex, ey = p[1:, 0] - ax, p[1:, 1] - ay
     qx, qy = float(xy[0]), float(xy[1])
     t = ((qx - ax) * ex + (qy - ay) * ey) / np.maximum(ex * ex + ey * ey, 1e-18)
-    np.clip(t, 0.0, 1.0, out=t)
+    np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)  # np.clip's Python wrapper costs 3x these two
     dx, dy = ax + t * ex - qx, ay + t * ey - qy
     d2 = dx * dx + dy * dy
-    i = int(np.argmin(d2))
+    i = int(d2.argmin())
     return i, float(t[i]), math.sqrt(d2[i])
 
 
@@ -54,14 +54,16 @@ def lookahead_point(path: np.ndarray, xy: Sequence[float], lookahead_m: float) -
     the last segment beyond the end)."""
     p = _check_path(path)
     i, t, _ = nearest_on_path(p, xy)
-    seg = np.hypot(*(p[i + 1:] - p[i:-1]).T)  # the segments from the nearest one on
+    d = p[i + 1:] - p[i:-1]
+    seg = np.hypot(d[:, 0], d[:, 1]).tolist()  # the segments from the nearest one on
     remaining = lookahead_m + t * seg[0]
-    for j in range(len(seg)):
-        if remaining <= seg[j] or j == len(seg) - 1:
-            if seg[j] < 1e-12:
+    last = len(seg) - 1
+    for j, length in enumerate(seg):  # plain floats: a path is walked 50 times a second
+        if remaining <= length or j == last:
+            if length < 1e-12:
                 return p[i + j + 1].copy()
-            return p[i + j] + (p[i + j + 1] - p[i + j]) * (remaining / seg[j])
-        remaining -= seg[j]
+            return p[i + j] + d[j] * (remaining / length)
+        remaining -= length
     raise AssertionError("unreachable")
 
 

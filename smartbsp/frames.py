@@ -9,6 +9,10 @@ child frame's origin and heading in its parent. The frames the product uses:
 - `planning`: the polar grid's frame: the LiDAR's position with the body's heading.
 
 `to_parent(points, pose)` takes points from a frame into its parent, `to_child` the other way.
+
+Point sets are [N, 2] arrays worked on column by column: numpy's reductions along a two-long row
+axis (`.sum(axis=1)`, `.all(axis=1)`) and boolean row indexing cost 5-10x as much as the column
+arithmetic and `compress` below (numpy 2.4; docs/benchmarks.md), and these run on every scan.
 """
 import math
 from typing import Sequence, Tuple
@@ -34,7 +38,10 @@ def to_parent(points: np.ndarray, pose: Sequence[float]) -> np.ndarray:
     """Points [N, 2] in the frame at `pose` -> the parent frame."""
     p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     c, s = math.cos(pose[2]), math.sin(pose[2])
-    return np.stack([pose[0] + c * p[:, 0] - s * p[:, 1], pose[1] + s * p[:, 0] + c * p[:, 1]], axis=1)
+    out = np.empty_like(p)
+    out[:, 0] = pose[0] + c * p[:, 0] - s * p[:, 1]
+    out[:, 1] = pose[1] + s * p[:, 0] + c * p[:, 1]
+    return out
 
 
 def to_child(points: np.ndarray, pose: Sequence[float]) -> np.ndarray:
@@ -42,4 +49,20 @@ def to_child(points: np.ndarray, pose: Sequence[float]) -> np.ndarray:
     p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     c, s = math.cos(pose[2]), math.sin(pose[2])
     dx, dy = p[:, 0] - pose[0], p[:, 1] - pose[1]
-    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)
+    out = np.empty_like(p)
+    out[:, 0] = c * dx + s * dy
+    out[:, 1] = -s * dx + c * dy
+    return out
+
+
+def finite_rows(points: np.ndarray) -> np.ndarray:
+    """The points [N, 2] whose two coordinates are finite."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    return p.compress(np.isfinite(p[:, 0]) & np.isfinite(p[:, 1]), axis=0)
+
+
+def within(points: np.ndarray, centre: Sequence[float], radius: float) -> np.ndarray:
+    """The points [N, 2] no farther than `radius` from `centre` (x, y)."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    dx, dy = p[:, 0] - float(centre[0]), p[:, 1] - float(centre[1])
+    return p.compress(dx * dx + dy * dy <= radius * radius, axis=0)

@@ -41,11 +41,11 @@ class WorldGeometry:
         if len(self.circle_radii):
             v = self.circle_centers - o
             d = np.hypot(v[:, 0], v[:, 1])
-            if np.any(d <= self.circle_radii):
+            if (d <= self.circle_radii).any():
                 return np.zeros(beams)
             near = np.flatnonzero(d - self.circle_radii <= max_range)
             v, d, r = v[near], d[near], self.circle_radii[near]
-            half = np.arcsin(np.clip(r / d, 0.0, 1.0))
+            half = np.arcsin(r / d)  # r < d: the origin is outside every circle
             j, k = _rays_in_intervals(np.arctan2(v[:, 1], v[:, 0]) - half, 2.0 * half, first_angle, increment, beams)
             b = v[j, 0] * cos_k[k] + v[j, 1] * sin_k[k]  # distance along the ray to the foot of the centre
             disc = r[j] ** 2 - (d[j] ** 2 - b ** 2)

@@ -43,10 +43,12 @@ def ranges_to_body_points(ranges: np.ndarray, params: LidarParams, keep_nan: boo
     """
     r = np.asarray(ranges, dtype=np.float64)
     cos_a, sin_a = _body_beam_directions(params)
-    pts = np.stack([params.mount_x_m + r * cos_a, params.mount_y_m + r * sin_a], axis=1)
+    pts = np.empty((len(r), 2))
+    pts[:, 0] = params.mount_x_m + r * cos_a
+    pts[:, 1] = params.mount_y_m + r * sin_a
     if keep_nan:
         return pts
-    return pts[np.isfinite(r)]
+    return pts.compress(np.isfinite(r), axis=0)
 
 
 @functools.lru_cache(maxsize=16)
@@ -66,13 +68,11 @@ def filter_to_fov(points: np.ndarray, fov_rad: float, range_m: float,
     (the body origin by default), as the paper's car fed its planner.
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    d = pts - np.asarray(origin, dtype=np.float64)
-    finite = np.all(np.isfinite(d), axis=1)
-    d_f = np.where(finite[:, None], d, 0.0)
-    dist = np.hypot(d_f[:, 0], d_f[:, 1])
-    bearing = np.arctan2(d_f[:, 1], d_f[:, 0])
-    keep = finite & (dist <= range_m) & (np.abs(bearing) <= fov_rad / 2.0 + 1e-12)
-    return pts[keep]
+    dx, dy = pts[:, 0] - float(origin[0]), pts[:, 1] - float(origin[1])
+    finite = np.isfinite(dx) & np.isfinite(dy)
+    dx, dy = np.where(finite, dx, 0.0), np.where(finite, dy, 0.0)
+    keep = finite & (np.hypot(dx, dy) <= range_m) & (np.abs(np.arctan2(dy, dx)) <= fov_rad / 2.0 + 1e-12)
+    return pts.compress(keep, axis=0)
 
 
 def validate_ranges(ranges: np.ndarray, params: LidarParams) -> np.ndarray:

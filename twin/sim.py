@@ -172,6 +172,7 @@ class Twin:
         # bound once: a BulletClient makes a new partial on every attribute access (~1.7 us a call)
         only_chassis = {} if diffdrive else {"linkIndexA": -1}
         self._contact_points = functools.partial(c.getContactPoints, bodyA=body, **only_chassis)
+        self._step_simulation = c.stepSimulation
         c.setCollisionFilterGroupMask(self.ground_id, -1, GROUP_GROUND,
                                       GROUP_WHEEL | (GROUP_CHASSIS if diffdrive else 0))
         for oid in self.obstacle_ids:
@@ -199,7 +200,7 @@ class Twin:
 
     def step_physics(self) -> None:
         self.vehicle.apply(self.timing.dt)
-        self.client.stepSimulation()
+        self._step_simulation()
         self.step_count += 1
         if self.watch_contacts and not self._contact_seen and self.collided():
             self._contact_seen = True
