@@ -408,17 +408,19 @@ class Navigator:
         if len(views) == 0:
             return np.zeros(len(points_world), dtype=bool)
         cos_half = math.cos(0.5 * self.config.view_fov_rad)
+        views = views[::-1]  # newest first: the newest covers most of the ground, and older ones the rest
         cos_v, sin_v = np.cos(views[:, 3]), np.sin(views[:, 3])
         x, y = points_world[:, 0], points_world[:, 1]
         seen = np.zeros(len(points_world), dtype=bool)
         rest = np.arange(len(points_world))  # the points no view has covered yet
-        for v in range(len(views) - 1, -1, -1):  # newest first: it covers most of the ground
-            dx, dy = x.take(rest) - views[v, 1], y.take(rest) - views[v, 2]
-            inside = dx * cos_v[v] + dy * sin_v[v] >= cos_half * np.hypot(dx, dy)
+        first, size = 0, 1
+        while first < len(views) and len(rest):  # views in ever larger batches, [points, views] each
+            v = slice(first, first + size)
+            dx, dy = x.take(rest)[:, None] - views[None, v, 1], y.take(rest)[:, None] - views[None, v, 2]
+            inside = (dx * cos_v[None, v] + dy * sin_v[None, v] >= cos_half * np.hypot(dx, dy)).any(axis=1)
             seen[rest.compress(inside)] = True
             rest = rest.compress(~inside)
-            if len(rest) == 0:
-                break
+            first, size = first + size, 4 * size
         return seen
 
     def _leg_curvature(self, leg: str) -> float:
