@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from smartbsp.frames import compose, to_child, to_parent, wrap_angle
+from smartbsp.frames import compose, finite_rows, to_child, to_parent, within, wrap_angle
 
 
 def test_quarter_turn_by_hand():
@@ -29,3 +29,19 @@ def test_inverse_and_composition():
 def test_wrap_angle(angle, wrapped):
     assert wrap_angle(angle) == pytest.approx(wrapped)
     np.testing.assert_allclose(wrap_angle(np.array([angle])), [wrapped])
+
+
+def test_finite_rows_and_within_against_a_loop():
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-2.0, 2.0, (500, 2))
+    pts[rng.random(500) < 0.1, 0] = np.nan
+    pts[rng.random(500) < 0.05, 1] = np.inf
+    pts[7] = (1.0, 0.0)  # exactly on the circle below: kept
+    finite = finite_rows(pts)
+    expected = [p for p in pts if math.isfinite(p[0]) and math.isfinite(p[1])]
+    np.testing.assert_array_equal(finite, np.array(expected))
+    near = within(finite, (0.5, 0.0), 0.5)
+    expected = [p for p in finite if (p[0] - 0.5) ** 2 + p[1] ** 2 <= 0.25]
+    np.testing.assert_array_equal(near, np.array(expected))
+    assert [1.0, 0.0] in near.tolist()
+    assert finite_rows(np.empty((0, 2))).shape == within(np.empty((0, 2)), (0, 0), 1.0).shape == (0, 2)
