@@ -76,10 +76,15 @@ class RecoveryConfig:
     refuse_to_m: float = 1.5
     refuse_radius_m: float = 0.3  # marked round each point of the stretch: wider than the way's cheap lane
     refuse_travel_m: float = 0.1  # a way is given up again only after moving (or turning) this much
-    # the diffdrive robot first turns on the spot to face the route's point when it is farther than
-    # this off its heading (about one 20 deg sector of the grid each side: the paths reach there)
+    # blocked with the route's point farther than this off its heading (about one 20 deg sector of
+    # the grid each side: the paths reach there), the vehicle first turns to face it: the diffdrive
+    # robot on the spot, the car by a K-turn (legs at full lock, forward toward the point and back
+    # with the nose swinging toward it, each leg up to `face_leg_m` and while clear and seen, at
+    # most `face_legs` legs; one of the bounded attempts)
     face_route_rad: float = 0.35
-    face_look_m: float = 0.5  # the route's point this far ahead is the one faced (the way into the gap)
+    face_look_m: float = 1.0  # the route's point this far ahead is the one faced (the way into the gap)
+    face_leg_m: float = 0.4
+    face_legs: int = 6
     # the diffdrive robot with nothing clear behind turns on the spot this far (rad) instead
     spin_rad: float = 0.8
 
@@ -240,6 +245,8 @@ class Navigator:
         self._side = 0.0  # recovery: +1 turn the nose left, -1 right
         self._recovery_turn = 0.0  # the reverse leg's steering angle or yaw rate
         self._recovery_attempts = 0
+        self._k_turn = False  # the car's recovery is a K-turn toward the route (_start_facing_route)
+        self._facing_legs = 0  # and may start this many more legs
         self.recoveries = 0
         self.refusals = 0  # ways given up (_refuse_way)
         self._refused_at_m = -math.inf  # travel_m at the latest
@@ -494,8 +501,9 @@ class Navigator:
         """Give up the route's way ahead when `max_attempts` recoveries found no free path into it,
         or no recovery can start (a gap the route passes at its costly edge that no path of the
         grid fits through): its stretch `refuse_from_m`..`refuse_to_m` ahead is marked on the route
-        map, the next search goes round it, and the attempts start again. At most `max_refusals`
-        times, and not again before `refuse_travel_m` of travel."""
+        map, the next search goes round it, and the attempts start again. Where no other way is
+        left (`RouteMap.give_up`) nothing is marked, and the attempts start again at the same way.
+        At most `max_refusals` times, and not again before `refuse_travel_m` of travel."""
         r = self.config.recovery
         if (self.route is None or self.route.route is None or self.refusals >= r.max_refusals
                 or self.travel_m - self._refused_at_m < r.refuse_travel_m):
@@ -507,8 +515,8 @@ class Navigator:
             return False  # the goal is that near: never mark its own cell
         grid = np.arange(-r.refuse_radius_m, r.refuse_radius_m + 1e-9, 0.05)
         disc = np.array([(x, y) for x in grid for y in grid if x * x + y * y <= r.refuse_radius_m ** 2])
-        self.route.add((np.array(stretch)[:, None, :] + disc[None]).reshape(-1, 2), pose)
-        self.route.expire()
+        # the only way there is stays open: then the attempts at it start again all the same
+        self.route.give_up((np.array(stretch)[:, None, :] + disc[None]).reshape(-1, 2), pose)
         self.refusals += 1
         self._refused_at_m = self.travel_m
         self._recovery_attempts = 0
@@ -528,22 +536,38 @@ class Navigator:
                 return True
         return False
 
-    def _start_facing_route(self, pose) -> bool:
-        """The diffdrive robot, blocked with the route's point `face_look_m` ahead more than
-        `face_route_rad` off its heading: turn on the spot to face it (where the turn's sweep is
-        clear and seen), then plan again. Its paths fan out from the heading, so a gap off to the
-        side that no path reaches is straight ahead once it faces the way the route goes into it."""
-        r = self.config.recovery
-        if self.config.steering != "yaw_rate" or self.route is None or self.target is self.goal:
-            return False  # the car cannot turn on the spot; with no route there is nothing to face
-        point = self.route.along(pose, r.face_look_m)
+    def _route_bearing(self, pose) -> Optional[float]:
+        """Bearing (rad, body frame) of the route's point `face_look_m` ahead; None without a route
+        (or while the plan aims at the goal itself)."""
+        if self.route is None or self.target is None or self.target is self.goal:
+            return None
+        point = self.route.along(pose, self.config.recovery.face_look_m)
         if point is None:
-            return False
+            return None
         ahead = to_child(point[None], pose)[0]
-        bearing = math.atan2(ahead[1], ahead[0])
-        if abs(bearing) <= r.face_route_rad:
+        return math.atan2(ahead[1], ahead[0])
+
+    def _start_facing_route(self, pose) -> bool:
+        """Blocked with the route's point `face_look_m` ahead more than `face_route_rad` off the
+        heading: turn to face it, then plan again. The paths fan out from the heading, so a gap off
+        to the side that no path reaches is straight ahead once the vehicle faces the way the route
+        goes into it (a corridor's sharp bend, a gap beside the car). The diffdrive robot turns on
+        the spot; the car starts a K-turn (`_next_facing_leg`)."""
+        r = self.config.recovery
+        bearing = self._route_bearing(pose)
+        if bearing is None or abs(bearing) <= r.face_route_rad:
             return False
         self._side = 1.0 if bearing > 0 else -1.0
+        if self.config.steering == "ackermann":
+            if r.face_legs <= 0 or self._recovery_attempts >= r.max_attempts:
+                return False
+            self._facing_legs = r.face_legs
+            if not (self._next_facing_leg(pose, "forward") or self._next_facing_leg(pose, "reverse")):
+                return False
+            self._k_turn = True
+            self._recovery_attempts += 1  # a K-turn moves the car: one of the bounded attempts
+            self.recoveries += 1
+            return True
         if not self._sweep_clear(pose, "forward", r.look_m / 0.2):  # as the leg checks it (_recover)
             return False
         self._leg, self._leg_left = "forward", abs(bearing)
@@ -551,6 +575,23 @@ class Navigator:
         # not one of the bounded attempts: it stays on its spot and turns no farther than the bearing
         # (BARN world 138: after its 3 attempts the Jackal stood blocked, 0.5 rad off a 0.7 m gap)
         self.recoveries += 1
+        return True
+
+    def _next_facing_leg(self, pose, leg: str) -> bool:
+        """The car's K-turn: start `leg` at full lock, "forward" toward `_side` or "reverse" with the
+        nose swinging toward it, if its first stretch is clear and seen and legs are left."""
+        r = self.config.recovery
+        if self._facing_legs <= 0:
+            return False
+        if leg == "reverse":
+            self._recovery_turn = -self._side * r.forward_steer_rad
+            if not self.rear_clear(pose):
+                return False
+        elif not self._sweep_clear(pose, "forward", r.look_m):
+            return False
+        self._leg, self._leg_left = leg, r.face_leg_m
+        self._facing_legs -= 1
+        self._last_recovery_pose = None
         return True
 
     def _recover(self, pose, replanned: bool = False) -> NavCommand:
@@ -566,21 +607,44 @@ class Navigator:
             else:
                 self._leg_left -= math.hypot(pose[0] - last[0], pose[1] - last[1])
         self._last_recovery_pose = tuple(pose[:3])
+        if self._k_turn:
+            return self._k_turn_tick(pose, replanned)
         if self._leg == "reverse" and (self._leg_left <= 0.0 or not self.rear_clear(pose)):
             self._leg = "forward"
             self._leg_left = r.forward_distance_m / 0.2 if spin else r.forward_distance_m
         if self._leg == "forward":
             look = r.look_m / 0.2 if spin else r.look_m
             if self._leg_left <= 0.0 or not self._sweep_clear(pose, "forward", look):
-                self._leg = None
-                self._last_recovery_pose = None
-                self.plan = None  # replan at the next scan
-                self.tracker.reset()
-                return NavCommand(0.0, 0.0, "recovery_done", replanned)
+                return self._end_recovery(replanned)
             if spin:
                 return NavCommand(0.0, self._side * r.turn, None, replanned, self.plan, True)
             return NavCommand(r.speed_mps, self._side * r.forward_steer_rad, None, replanned, self.plan, True)
         return NavCommand(-r.speed_mps, self._recovery_turn, None, replanned, self.plan, True)
+
+    def _k_turn_tick(self, pose, replanned: bool) -> NavCommand:
+        """One tick of the car's K-turn toward the route: done when the route's point lies within
+        `face_route_rad` of the heading; a leg that ends (its length driven, or its next stretch not
+        clear) starts the other one, and when that cannot start the turn ends where it is."""
+        r = self.config.recovery
+        bearing = self._route_bearing(pose)
+        if bearing is None or abs(bearing) <= r.face_route_rad:
+            return self._end_recovery(replanned)
+        if self._leg == "reverse":
+            over = self._leg_left <= 0.0 or not self.rear_clear(pose)
+        else:
+            over = self._leg_left <= 0.0 or not self._sweep_clear(pose, "forward", r.look_m)
+        if over and not self._next_facing_leg(pose, "forward" if self._leg == "reverse" else "reverse"):
+            return self._end_recovery(replanned)
+        if self._leg == "forward":
+            return NavCommand(r.speed_mps, self._side * r.forward_steer_rad, None, replanned, self.plan, True)
+        return NavCommand(-r.speed_mps, self._recovery_turn, None, replanned, self.plan, True)
+
+    def _end_recovery(self, replanned: bool) -> NavCommand:
+        self._leg, self._k_turn = None, False
+        self._last_recovery_pose = None
+        self.plan = None  # replan at the next scan
+        self.tracker.reset()
+        return NavCommand(0.0, 0.0, "recovery_done", replanned)
 
 
 @functools.lru_cache(maxsize=8)

@@ -133,6 +133,19 @@ class RouteMap:
             self._route_time = time_s
         return self.along(xy, c.lookahead_m)
 
+    def give_up(self, points_world: np.ndarray, xy: Sequence[float]) -> bool:
+        """Mark `points_world` (a way given up) as if seen occupied and search again at the next
+        `waypoint`, unless that leaves no route from `xy` to the goal: the only way there is (a
+        corridor's bend) is never given up. True when marked."""
+        saved = self.occupied.copy()
+        self.add(points_world, xy)
+        self._costs = self._cell_costs()
+        if self._search(self.cell(xy), self.cell(self.goal)) is None:
+            self.occupied, self._costs = saved, None
+            return False
+        self.expire()
+        return True
+
     def expire(self) -> None:
         """Search again at the next `waypoint` call, whatever the period."""
         self._route_time = -math.inf

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from deploy.navigator import Navigator, NavigatorConfig
+from deploy.navigator import Navigator, NavigatorConfig, RecoveryConfig
 from deploy.planner import Planner
 from deploy.route import RouteConfig
 from deploy.tracker import PurePursuitTracker
@@ -13,6 +13,11 @@ from smartbsp.grid import GridSpec
 
 L = 0.145
 DT = 0.02
+
+
+# the car's classic recovery (backing up), without the K-turn toward the route that a blocked car
+# starts first when the route's point lies off its heading (tested on its own)
+NO_K_TURN = NavigatorConfig(recovery=RecoveryConfig(face_legs=0))
 
 
 def step(pose, speed, steer):
@@ -146,8 +151,8 @@ def blocked_scan():
 def test_recovery_backs_up_turning_toward_the_goal_then_replans():
     from deploy.navigator import RecoveryConfig
 
-    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0),
-                    config=NavigatorConfig(recovery=RecoveryConfig(forward_distance_m=0.3)))
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0),  # no K-turn toward the route
+                    config=NavigatorConfig(recovery=RecoveryConfig(forward_distance_m=0.3, face_legs=0)))
     pose = (0.0, 0.0, 0.0)
     cmd = nav.update(pose, DT, blocked_scan())
     assert cmd.recovering and cmd.speed < 0 and cmd.stop_reason is None
@@ -175,7 +180,11 @@ def test_recovery_backs_up_turning_toward_the_goal_then_replans():
 
 
 def test_no_recovery_when_something_is_behind():
-    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0))
+    from deploy.navigator import RecoveryConfig
+
+    # the route goes round the wall's end, and the K-turn toward it is tested on its own (above)
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0),
+                    config=NavigatorConfig(recovery=RecoveryConfig(face_legs=0)))
     scan = np.vstack([blocked_scan(), [[-0.2, 0.0]]])  # a point just behind the car's back
     cmd = nav.update((0, 0, 0), DT, scan)
     assert cmd.stop_reason == "blocked" and cmd.speed == 0.0 and not cmd.recovering
@@ -198,7 +207,7 @@ def test_recovery_backs_up_straight_when_the_turning_arc_behind_is_not_clear():
     u, v = r.rear_x_m + 0.01, -(r.half_width_m - 0.01)
     post = (x + u * math.cos(th) - v * math.sin(th), y + u * math.sin(th) + v * math.cos(th))
     assert abs(post[1]) > r.half_width_m  # beside the straight sweep
-    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0))
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0), config=NO_K_TURN)
     cmd = nav.update((0.0, 0.0, 0.0), DT, np.vstack([blocked_scan(), [post]]))
     assert cmd.recovering and cmd.speed < 0 and cmd.steer == 0.0 and nav.recoveries == 1
 
@@ -230,7 +239,7 @@ def test_recovery_gives_up_after_max_attempts():
     """A wall that follows the car: the same scan wherever it is. Each `max_attempts` recoveries in a
     row without a free path give up the way ahead on the route map, at most `max_refusals` times;
     then the car stays stopped."""
-    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0))
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0), config=NO_K_TURN)
     r = nav.config.recovery
     pose = (0.0, 0.0, 0.0)
     for _ in range(8000):
@@ -247,11 +256,61 @@ def test_recovery_gives_up_after_max_attempts():
     assert off.refusals == 0 and off.recoveries == r.max_attempts
 
 
+def test_the_blocked_car_k_turns_to_face_the_route_at_full_lock_never_into_a_point():
+    """A wall across the car's whole view, the goal off to the left behind its end: the car turns
+    to face the route's point `face_look_m` ahead by legs at full lock (forward turning left, back
+    with the nose swinging left), each at most `face_leg_m`, at most `face_legs` of them, and
+    stops facing it within `face_route_rad`; the whole turn is one of the bounded attempts."""
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(0.0, 3.0))
+    r = nav.config.recovery
+    wall = blocked_scan()  # in the world frame: the car starts at the origin
+    pose = (0.0, 0.0, 0.0)
+    bearing = nav.update(pose, DT, wall) and nav._route_bearing(pose)
+    assert bearing > r.face_route_rad and nav._k_turn and nav.recoveries == 1
+    legs, leg_length, ticks = [], 0.0, 0
+    cmd = nav.update(pose, DT, None)
+    while cmd.recovering and ticks < 3000:
+        assert cmd.steer == pytest.approx(0.6 if cmd.speed > 0 else -0.6)  # full lock, the nose turning left
+        if not legs or (cmd.speed > 0) != legs[-1]:
+            legs.append(cmd.speed > 0)
+            leg_length = 0.0
+        new = step(pose, cmd.speed, cmd.steer)
+        leg_length += math.hypot(new[0] - pose[0], new[1] - pose[1])
+        assert leg_length <= r.face_leg_m + 0.15 * DT + 1e-9
+        pose = new
+        body = to_child(wall, pose)
+        rear, front, half = r.rear_x_m, r.front_x_m, r.half_width_m
+        assert not ((body[:, 0] >= rear) & (body[:, 0] <= front) & (np.abs(body[:, 1]) <= half)).any()
+        cmd = nav.update(pose, DT, body if ticks % 5 == 0 else None)
+        ticks += 1
+    assert cmd.stop_reason == "recovery_done" and 1 <= len(legs) <= r.face_legs
+    assert abs(nav._route_bearing(pose)) <= r.face_route_rad + 0.02  # faced it, to within a tick's turn
+    assert pose[2] > 0.5 and nav.recoveries == 1 and nav._recovery_attempts == 1
+
+
+def test_the_only_way_is_not_given_up():
+    """`RouteMap.give_up` marks a way unless no route to the goal would be left: in a corridor closed
+    by the marks it leaves the map as it was, and the way stays open."""
+    from deploy.route import RouteMap
+
+    route = RouteMap(RouteConfig(), (0.0, 0.0), (4.0, 0.0))
+    walls = np.array([(x, y) for x in np.arange(-4.0, 8.0, 0.05) for y in (-0.5, 0.5)])
+    ends = np.array([(x, y) for x in (-4.0, 8.0) for y in np.arange(-0.5, 0.55, 0.05)])
+    route.add(np.vstack([walls, ends]), (0.0, 0.0))
+    before = route.occupied.copy()
+    across = np.array([(2.0, y) for y in np.arange(-0.45, 0.5, 0.05)])  # closes the corridor
+    assert not route.give_up(across, (0.0, 0.0))
+    np.testing.assert_array_equal(route.occupied, before)
+    assert route.waypoint((0.0, 0.0), 0.0) is not None
+    beside = np.array([(2.0, 0.4)])  # leaves the way past it open: marked
+    assert route.give_up(beside, (0.0, 0.0)) and route.occupied.sum() == before.sum() + 1
+
+
 def test_a_way_given_up_is_marked_on_the_route_map_and_the_route_goes_round_it():
     """Blocked with no free path and nothing clear behind (a post at the car's back): the stretch of
     the route 0.5-1.5 m ahead is marked on the route map, with `refuse_radius_m` round each point, and
     the next route keeps out of it; the goal's own cell is never marked."""
-    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0))
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0), config=NO_K_TURN)
     r = nav.config.recovery
     scan = np.vstack([blocked_scan(), [[-0.2, 0.0]]])  # a point just behind the car's back
     pose = (0.0, 0.0, 0.0)
@@ -321,7 +380,7 @@ def test_point_memory_is_bounded_in_count_and_age_and_keeps_the_newest():
 
 def test_recovery_never_reverses_into_a_remembered_point():
     """A point just behind the car, seen in the first scan only: the blocked car does not back up."""
-    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0))
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0), config=NO_K_TURN)
     nav.update((0, 0, 0), DT, np.array([[-0.1, 0.0]]))  # seen behind once (nothing ahead: drives)
     cmd = nav.update((0, 0, 0), DT, blocked_scan())
     assert cmd.stop_reason == "blocked" and not cmd.recovering and nav.recoveries == 0
@@ -437,7 +496,7 @@ def test_a_blocked_diffdrive_robot_turns_on_the_spot_to_face_the_route_then_plan
     assert cmd.stop_reason == "recovery_done" and nav.recoveries == 1
     assert nav._recovery_attempts == 0  # a turn on the spot is not one of the bounded attempts
     assert pose[2] == pytest.approx(bearing, abs=0.25 * DT + 1e-9)  # faces the route's point
-    car = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 1.0))
+    car = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 1.0), config=NO_K_TURN)
     assert car.update((0.0, 0.0, 0.0), DT, wall).speed < 0.0
 
 
@@ -463,6 +522,6 @@ def test_a_diffdrive_robot_with_nothing_clear_behind_turns_on_the_spot():
         ticks += 1
     assert cmd.stop_reason == "recovery_done"
     assert no_facing.spin_rad <= turned <= no_facing.spin_rad + no_facing.turn * DT + 1e-9
-    car = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0))
+    car = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0), config=NO_K_TURN)
     cmd = car.update((0.0, 0.0, 0.0), DT, scan)
     assert cmd.stop_reason == "blocked" and not cmd.recovering and car.refusals == 1
