@@ -24,9 +24,9 @@ within 1 m, else the goal's): it reverses with the nose swinging that way, then
 (forward_distance_m > 0) forward at full lock (the diffdrive robot turns on the spot), each leg
 only while the next stretch of its sweep is clear of the scan's and the memory's points and lay in
 the LiDAR's field of view in a recent scan, at most `max_attempts` times in a row before it stays
-stopped; then it plans again. The diffdrive robot, blocked with the route's point off to one side,
-first turns on the spot to face it (`face_route_rad`). Pass the whole scan, not only the planner's
-field of view.
+stopped; then it plans again. Blocked with the route's point off to one side (`face_route_rad`),
+it first turns to face it: the diffdrive robot on the spot, the car by a K-turn. Pass the whole
+scan, not only the planner's field of view.
 """
 import functools
 import math
