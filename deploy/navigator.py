@@ -501,9 +501,9 @@ class Navigator:
         """Give up the route's way ahead when `max_attempts` recoveries found no free path into it,
         or no recovery can start (a gap the route passes at its costly edge that no path of the
         grid fits through): its stretch `refuse_from_m`..`refuse_to_m` ahead is marked on the route
-        map, the next search goes round it, and the attempts start again. Where no other way is
-        left (`RouteMap.give_up`) nothing is marked, and the attempts start again at the same way.
-        At most `max_refusals` times, and not again before `refuse_travel_m` of travel."""
+        map as given up (`RouteMap.give_up`: costly, not forbidden), the next search goes round it
+        where another way is left, and the attempts start again. At most `max_refusals` times, and
+        not again before `refuse_travel_m` of travel."""
         r = self.config.recovery
         if (self.route is None or self.route.route is None or self.refusals >= r.max_refusals
                 or self.travel_m - self._refused_at_m < r.refuse_travel_m):
@@ -515,8 +515,7 @@ class Navigator:
             return False  # the goal is that near: never mark its own cell
         grid = np.arange(-r.refuse_radius_m, r.refuse_radius_m + 1e-9, 0.05)
         disc = np.array([(x, y) for x in grid for y in grid if x * x + y * y <= r.refuse_radius_m ** 2])
-        # the only way there is stays open: then the attempts at it start again all the same
-        self.route.give_up((np.array(stretch)[:, None, :] + disc[None]).reshape(-1, 2), pose)
+        self.route.give_up((np.array(stretch)[:, None, :] + disc[None]).reshape(-1, 2))
         self.refusals += 1
         self._refused_at_m = self.travel_m
         self._recovery_attempts = 0

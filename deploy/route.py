@@ -39,6 +39,7 @@ class RouteConfig:
     soft_m: float = 0.3
     blocked_cost: float = 25.0
     soft_cost: float = 3.0
+    given_up_cost: float = 100.0  # a cell of a way the navigator gave up (`give_up`): costly, never forbidden
     lookahead_m: float = 1.5
     period_s: float = 0.5
     # bound on one search's work (cells taken from the queue); past it, the route to the cell
@@ -54,8 +55,8 @@ class RouteConfig:
                 raise ValueError(f"route {name} must be > 0, got {getattr(self, name)!r}")
         if self.clearance_m < 0.0 or self.soft_m < 0.0 or self.max_cells < 100 or self.max_expansions < 1:
             raise ValueError("route clearance_m and soft_m must be >= 0, max_cells >= 100, max_expansions >= 1")
-        if self.blocked_cost < 1.0 or self.soft_cost < 1.0:
-            raise ValueError("route blocked_cost and soft_cost must be >= 1")
+        if self.blocked_cost < 1.0 or self.soft_cost < 1.0 or self.given_up_cost < 1.0:
+            raise ValueError("route blocked_cost, soft_cost and given_up_cost must be >= 1")
 
 
 _STEPS = [(di, dj, math.hypot(di, dj)) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
@@ -75,6 +76,7 @@ class RouteMap:
         self.origin = lo - 0.5 * self.cell_m  # the start at a cell centre when the margin is whole cells
         self.shape = (int(math.ceil(span[0] / self.cell_m)) + 1, int(math.ceil(span[1] / self.cell_m)) + 1)
         self.occupied = np.zeros(self.shape, dtype=bool)
+        self.given_up = np.zeros(self.shape, dtype=bool)  # the cells of ways given up (`give_up`)
         self.goal = np.asarray(goal_xy[:2], dtype=np.float64)
         self._costs: Optional[List[float]] = None  # per cell, flat; None: the map changed since
         self.route: Optional[np.ndarray] = None  # [K, 2] the latest route, car to goal (cell centres)
@@ -93,11 +95,22 @@ class RouteMap:
 
     def add(self, points_world: np.ndarray, lidar_xy: Sequence[float]) -> None:
         """Mark the cells of the points within `max_range_m` of the LiDAR at `lidar_xy`."""
-        ij = self._index(within(points_world, lidar_xy, self.config.max_range_m))
+        self._mark(self.occupied, within(points_world, lidar_xy, self.config.max_range_m))
+
+    def give_up(self, points_world: np.ndarray) -> None:
+        """Mark the cells of `points_world` as a way given up, and search again at the next
+        `waypoint`: each such cell costs `given_up_cost`, so that the route goes another way where
+        there is one, and still goes this way where it is the only one (a corridor's bend), or where
+        the car itself stands among the marks."""
+        self._mark(self.given_up, points_world)
+        self.expire()
+
+    def _mark(self, layer: np.ndarray, points: np.ndarray) -> None:
+        ij = self._index(np.asarray(points, dtype=np.float64).reshape(-1, 2))
         i, j = ij[:, 0], ij[:, 1]
         inside = (i >= 0) & (j >= 0) & (i < self.shape[0]) & (j < self.shape[1])
         flat = i.compress(inside) * self.shape[1] + j.compress(inside)
-        cells = self.occupied.reshape(-1)  # a view: marking it marks the map
+        cells = layer.reshape(-1)  # a view: marking it marks the layer
         if len(flat) and not cells.take(flat).all():
             cells[flat] = True
             self._costs = None
@@ -110,6 +123,7 @@ class RouteMap:
         soft = _dilate(self.occupied, (c.clearance_m + c.soft_m) / self.cell_m)
         cost = np.where(soft, c.soft_cost, 1.0)
         cost = np.where(near, c.blocked_cost, cost)
+        cost = np.where(self.given_up, np.maximum(cost, c.given_up_cost), cost)
         cost = np.where(self.occupied, math.inf, cost)
         return np.pad(cost, 1, constant_values=math.inf).ravel().tolist()
 
@@ -132,19 +146,6 @@ class RouteMap:
                 self.route = self._search(self.cell(xy), self.cell(self.goal))
             self._route_time = time_s
         return self.along(xy, c.lookahead_m)
-
-    def give_up(self, points_world: np.ndarray, xy: Sequence[float]) -> bool:
-        """Mark `points_world` (a way given up) as if seen occupied and search again at the next
-        `waypoint`, unless that leaves no route from `xy` to the goal: the only way there is (a
-        corridor's bend) is never given up. True when marked."""
-        saved = self.occupied.copy()
-        self.add(points_world, xy)
-        self._costs = self._cell_costs()
-        if self._search(self.cell(xy), self.cell(self.goal)) is None:
-            self.occupied, self._costs = saved, None
-            return False
-        self.expire()
-        return True
 
     def expire(self) -> None:
         """Search again at the next `waypoint` call, whatever the period."""

@@ -288,22 +288,28 @@ def test_the_blocked_car_k_turns_to_face_the_route_at_full_lock_never_into_a_poi
     assert pose[2] > 0.5 and nav.recoveries == 1 and nav._recovery_attempts == 1
 
 
-def test_the_only_way_is_not_given_up():
-    """`RouteMap.give_up` marks a way unless no route to the goal would be left: in a corridor closed
-    by the marks it leaves the map as it was, and the way stays open."""
+def test_a_way_given_up_is_costly_not_forbidden():
+    """`RouteMap.give_up`: the route goes round the cells given up where it can, and through them
+    where they close the only way (a corridor), however costly they are."""
     from deploy.route import RouteMap
 
-    route = RouteMap(RouteConfig(), (0.0, 0.0), (4.0, 0.0))
-    walls = np.array([(x, y) for x in np.arange(-4.0, 8.0, 0.05) for y in (-0.5, 0.5)])
-    ends = np.array([(x, y) for x in (-4.0, 8.0) for y in np.arange(-0.5, 0.55, 0.05)])
-    route.add(np.vstack([walls, ends]), (0.0, 0.0))
-    before = route.occupied.copy()
+    def corridor_route(given_up):
+        route = RouteMap(RouteConfig(), (0.0, 0.0), (4.0, 0.0))
+        walls = np.array([(x, y) for x in np.arange(-4.0, 8.0, 0.05) for y in (-0.5, 0.5)])
+        ends = np.array([(x, y) for x in (-4.0, 8.0) for y in np.arange(-0.5, 0.55, 0.05)])
+        route.add(np.vstack([walls, ends]), (0.0, 0.0))
+        route.give_up(given_up)
+        route.waypoint((0.0, 0.0), 0.0)
+        return route
+
     across = np.array([(2.0, y) for y in np.arange(-0.45, 0.5, 0.05)])  # closes the corridor
-    assert not route.give_up(across, (0.0, 0.0))
-    np.testing.assert_array_equal(route.occupied, before)
-    assert route.waypoint((0.0, 0.0), 0.0) is not None
-    beside = np.array([(2.0, 0.4)])  # leaves the way past it open: marked
-    assert route.give_up(beside, (0.0, 0.0)) and route.occupied.sum() == before.sum() + 1
+    closed = corridor_route(across)
+    assert closed.given_up.sum() >= 8 and closed.route is not None
+    crossing = closed.route[np.abs(closed.route[:, 0] - 2.0) < 0.05]
+    assert len(crossing) and (np.abs(crossing[:, 1]) < 0.5).all()  # through the marks, inside the corridor
+    beside = np.array([(2.0, y) for y in np.arange(-0.4, 0.01, 0.05)])  # the corridor's right half and middle
+    half = corridor_route(beside).route
+    assert (half[np.abs(half[:, 0] - 2.0) < 0.05, 1] > 0.0).all()  # round them, on the left
 
 
 def test_a_way_given_up_is_marked_on_the_route_map_and_the_route_goes_round_it():
@@ -319,7 +325,7 @@ def test_a_way_given_up_is_marked_on_the_route_map_and_the_route_goes_round_it()
     assert cmd.stop_reason == "blocked" and not cmd.recovering and nav.refusals == 1
     stretch = np.array([nav.route.along(pose, d) for d in (r.refuse_from_m, 1.0, r.refuse_to_m)])
     cells = nav.route._index(stretch)
-    assert nav.route.occupied[cells[:, 0], cells[:, 1]].all()
+    assert nav.route.given_up[cells[:, 0], cells[:, 1]].all()
     route_before_stretch = before[np.hypot(*(before - stretch[1]).T) < 0.05]
     assert len(route_before_stretch)  # the old route ran through the stretch's middle
     nav.update(pose, DT, scan)  # the next scan: a new search (the map changed)
@@ -328,7 +334,7 @@ def test_a_way_given_up_is_marked_on_the_route_map_and_the_route_goes_round_it()
     assert gap.min() >= r.refuse_radius_m - nav.route.cell_m  # round the marked discs
     assert nav.refusals == 1  # not again before the car has moved refuse_travel_m
     goal_cell = nav.route.cell(nav.goal)
-    assert not nav.route.occupied[goal_cell]
+    assert not nav.route.given_up[goal_cell]
 
 
 def test_recovery_for_yaw_rate_robot_and_disabled():
