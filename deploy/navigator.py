@@ -28,6 +28,7 @@ stopped; then it plans again. Blocked with the route's point off to one side (`f
 it first turns to face it: the diffdrive robot on the spot, the car by a K-turn. Pass the whole
 scan, not only the planner's field of view.
 """
+import copy
 import functools
 import math
 import time
@@ -85,6 +86,10 @@ class RecoveryConfig:
     face_look_m: float = 1.0  # the route's point this far ahead is the one faced (the way into the gap)
     face_leg_m: float = 0.4
     face_legs: int = 6
+    # the diffdrive robot with no path of the grid free tracks the route's own way, where its body
+    # keeps its clearance along this much of it (checked again at every scan); 0: off. Not the
+    # car: it cuts the route's sharp bends, finds its way blocked a scan later, and backs out
+    route_path_m: float = 0.8
     # the diffdrive robot with nothing clear behind turns on the spot this far (rad) instead
     spin_rad: float = 0.8
 
@@ -209,6 +214,7 @@ class NavCommand:
 # goal: reached; blocked: no free path; safety_stop: a point in the stop zone; scan_timeout: no scan
 # for scan_timeout_s (a silent LiDAR); no_scan_yet: nothing planned yet (before the first scan);
 # recovery_done: backed up, waiting for the next scan to plan from
+ROUTE_PATH_DT = 0.05  # s, the time step of the route path's prediction
 TURN_TRAVEL_M = 0.25  # travel counted per radian turned (about a body's half length)
 VIEW_STEP_M = 0.02  # the views kept are about this far apart in travel (the newest replaces a nearer one)
 ROUTE_SIDE_M = 0.1  # the route's point this far to one side (of 1.5 m ahead) picks the recovery's side
@@ -245,6 +251,7 @@ class Navigator:
         self._side = 0.0  # recovery: +1 turn the nose left, -1 right
         self._recovery_turn = 0.0  # the reverse leg's steering angle or yaw rate
         self._recovery_attempts = 0
+        self._route_path_world: Optional[np.ndarray] = None  # the route's way, tracked while the grid is blocked
         self._k_turn = False  # the car's recovery is a K-turn toward the route (_start_facing_route)
         self._facing_legs = 0  # and may start this many more legs
         self.recoveries = 0
@@ -352,6 +359,12 @@ class Navigator:
         if not self.plan.ok or self.plan.safety_stop:
             if self._closest_inside < math.inf:  # inside the tolerance, and as close as it can get
                 return NavCommand(0.0, 0.0, "goal", replanned, self.plan)
+            if replanned:
+                path = None if self.plan.safety_stop else self._route_path(pose)
+                self._route_path_world = path
+            if self._route_path_world is not None:  # no path of the grid free: the route's own way
+                speed, steer = self.tracker.update(self._route_path_world, pose, dt)
+                return NavCommand(float(speed), float(steer), None, replanned, self.plan)
             reason = "blocked" if not self.plan.ok else "safety_stop"
             if replanned and self._start_recovery(pose):
                 return self._recover(pose, replanned)
@@ -359,6 +372,36 @@ class Navigator:
         self._recovery_attempts = 0
         speed, steer = self.tracker.update(self.path_world, pose, dt)
         return NavCommand(float(speed), float(steer), None, replanned, self.plan)
+
+    def _route_path(self, pose) -> Optional[np.ndarray]:
+        """The diffdrive robot with no path of the grid free: the route's own way for the next
+        `route_path_m`, as the tracker would drive it (a copy of it, on the robot's kinematics), if
+        the body keeps its clearance all along and covers only seen ground; the positions [K, 2]
+        (world frame) to track, else None. The grid's paths reach out 3 m at the curvatures the
+        actors chose; the route, on 0.1 m cells, knows a way through a gap the body fits with a
+        sharp bend just past it, which none of them has and the robot can turn on the spot."""
+        r = self.config.recovery
+        if (self.config.steering != "yaw_rate" or r.route_path_m <= 0.0 or self.route is None
+                or self.target is None or self.target is self.goal):
+            return None
+        steps = np.arange(0.0, r.route_path_m + r.look_m + 1e-9, 0.1)
+        way = to_child(np.array([self.route.along(pose, d) for d in steps]), pose)
+        tracker = copy.deepcopy(self.tracker)
+        tracker.reset()
+        x = y = th = driven = 0.0
+        poses = [(0.0, 0.0, 0.0)]
+        while driven < r.route_path_m and len(poses) < 200:
+            speed, turn = tracker.update(way, (x, y, th), ROUTE_PATH_DT)
+            if speed <= 0.0:
+                return None
+            x, y = x + speed * math.cos(th) * ROUTE_PATH_DT, y + speed * math.sin(th) * ROUTE_PATH_DT
+            th += turn * ROUTE_PATH_DT  # the command's second value is a yaw rate
+            driven += speed * ROUTE_PATH_DT
+            poses.append((x, y, th))
+        poses = np.array(poses)
+        if not self._poses_clear(pose, poses, driven):
+            return None
+        return to_parent(poses[:, :2], pose)
 
     # -- recovery ------------------------------------------------------------------------------
 
@@ -372,7 +415,6 @@ class Navigator:
         """The next `length` of a recovery leg from `pose` (the reverse arc, the car's forward arc at
         `forward_steer_rad`, or the diffdrive robot's turn on the spot, `length` in radians) keeps
         the body's clearance from every obstacle point (scan and memory) and covers only seen ground."""
-        r = self.config.recovery
         steps = np.linspace(0.0, length, max(int(math.ceil(abs(length) / 0.02)), 1) + 1)
         if leg == "forward" and self.config.steering == "yaw_rate":
             poses = np.stack([np.zeros_like(steps), np.zeros_like(steps), self._side * steps], axis=1)
@@ -384,10 +426,17 @@ class Navigator:
                 x = np.where(abs(k) > 1e-9, np.sin(theta) / k, s)
                 y = np.where(abs(k) > 1e-9, (1.0 - np.cos(theta)) / k, 0.0)
             poses = np.stack([x, y, theta], axis=1)
+        spin = leg == "forward" and self.config.steering == "yaw_rate"
+        return self._poses_clear(pose, poses, 0.0 if spin else abs(length))
+
+    def _poses_clear(self, pose, poses: np.ndarray, travel: float) -> bool:
+        """The body at every one of `poses` [K, 3] (in the body frame at `pose`, each within
+        `travel` of it) keeps its clearance from every obstacle point (scan and memory), and with a
+        blind sector covers only seen ground."""
+        r = self.config.recovery
         rear, front, half = r.rear_x_m - 0.03, r.front_x_m + 0.03, r.half_width_m
-        # only points the body can reach: each pose lies within the leg's arc length of this one
-        # (none for a turn on the spot), and the body within its farthest corner of its pose
-        travel = 0.0 if leg == "forward" and self.config.steering == "yaw_rate" else abs(length)
+        # only points the body can reach: each pose lies within `travel` of this one (none for a
+        # turn on the spot), and the body within its farthest corner of its pose
         reach = travel + math.hypot(max(abs(rear), abs(front)), half) + 0.01
         pts = within(self._obstacles_body(pose), (0.0, 0.0), reach)
         # every point in the body frame of every pose along the leg, [poses, points]

@@ -18,6 +18,9 @@ DT = 0.02
 # the car's classic recovery (backing up), without the K-turn toward the route that a blocked car
 # starts first when the route's point lies off its heading (tested on its own)
 NO_K_TURN = NavigatorConfig(recovery=RecoveryConfig(face_legs=0))
+# the diffdrive robot's recovery, without the route's own way that it tracks first where its body
+# keeps clear along it (tested on its own)
+NO_ROUTE_PATH = RecoveryConfig(route_path_m=0.0)
 
 
 def step(pose, speed, steer):
@@ -228,7 +231,7 @@ def test_a_yaw_rate_robots_reverse_arc_is_checked_on_the_side_it_swings_to():
     u, v = r.rear_x_m + 0.01, -(r.half_width_m - 0.01)  # the right rear corner, 1 cm inside
     post = (x + u * math.cos(th) - v * math.sin(th), y + u * math.sin(th) + v * math.cos(th))
     assert abs(post[1]) > r.half_width_m  # beside the straight sweep
-    no_facing = RecoveryConfig(face_route_rad=math.pi)  # the reverse leg, not the turn toward the route
+    no_facing = RecoveryConfig(face_route_rad=math.pi, route_path_m=0.0)  # the reverse leg alone
     nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0),
                     config=NavigatorConfig(steering="yaw_rate", recovery=no_facing))
     cmd = nav.update((0.0, 0.0, 0.0), DT, np.vstack([blocked_scan(), [post]]))
@@ -341,7 +344,7 @@ def test_recovery_for_yaw_rate_robot_and_disabled():
     from deploy.navigator import RecoveryConfig
 
     nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0),
-                    config=NavigatorConfig(steering="yaw_rate"))
+                    config=NavigatorConfig(steering="yaw_rate", recovery=NO_ROUTE_PATH))
     cmd = nav.update((0, 0, 0), DT, blocked_scan())
     assert cmd.recovering and cmd.steer > 0  # a yaw rate toward the goal's side
     off = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0),
@@ -404,6 +407,40 @@ def test_recovery_turns_toward_the_planners_committed_side():
     assert nav._freer_side((0.0, 0.0, 0.0)) == 1.0  # no commitment, no points: the goal's side
 
 
+def test_a_blocked_diffdrive_robot_tracks_the_routes_own_way_where_its_body_keeps_clear():
+    """A wall across the whole view, the goal beyond its end: no path of the grid is free, and the
+    diffdrive robot tracks the route's own way round it, its body never covering a wall point; the
+    way is refused when a point lies on it, and the car never takes it."""
+    from deploy.tracker import DiffDrivePIDTracker
+
+    wall = blocked_scan()  # world frame: the robot starts at the origin
+    nav = Navigator(Planner(None), DiffDrivePIDTracker(), goal_world=(0.5, 3.0),
+                    config=NavigatorConfig(steering="yaw_rate"))
+    r = nav.config.recovery
+    pose = (0.0, 0.0, 0.0)
+    cmd = nav.update(pose, DT, wall)
+    assert not cmd.plan.ok and cmd.stop_reason is None and not cmd.recovering and cmd.speed > 0
+    way = nav._route_path(pose)
+    assert way is not None and math.dist(way[0], pose[:2]) < 1e-9 and len(way) > 2
+    on_way = way[len(way) // 2]
+    nav._scan_world = np.vstack([nav._scan_world, on_way])  # a point on it, seen by the check only
+    assert nav._route_path(pose) is None
+    nav._scan_world = nav._scan_world[:-1]
+    followed = 0
+    for tick in range(150):
+        pose = (pose[0] + cmd.speed * math.cos(pose[2]) * DT, pose[1] + cmd.speed * math.sin(pose[2]) * DT,
+                pose[2] + cmd.steer * DT)
+        body = to_child(wall, pose)
+        assert not ((body[:, 0] >= r.rear_x_m) & (body[:, 0] <= r.front_x_m)
+                    & (np.abs(body[:, 1]) <= r.half_width_m - 0.03)).any()
+        cmd = nav.update(pose, DT, body if tick % 5 == 4 else None)
+        followed += cmd.plan is not None and not cmd.plan.ok and cmd.speed > 0 and not cmd.recovering
+    assert followed > 20 and math.hypot(pose[0], pose[1]) > 0.5
+    car = Navigator(Planner(None), PurePursuitTracker(), goal_world=(0.5, 3.0))
+    car.update((0.0, 0.0, 0.0), DT, wall)
+    assert car._route_path((0.0, 0.0, 0.0)) is None
+
+
 def test_a_robot_with_a_blind_sector_backs_only_onto_ground_it_has_seen():
     """The Jackal's 270 deg Hokuyo cannot see behind it: blocked at the start, with nothing behind
     ever seen, it does not back up (it backed into posts it never saw, nine BARN worlds); a 360 deg
@@ -411,11 +448,11 @@ def test_a_robot_with_a_blind_sector_backs_only_onto_ground_it_has_seen():
     robot backs up too."""
     fov = math.radians(270.0)
     blind = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0),
-                      config=NavigatorConfig(steering="yaw_rate", view_fov_rad=fov))
+                      config=NavigatorConfig(steering="yaw_rate", view_fov_rad=fov, recovery=NO_ROUTE_PATH))
     cmd = blind.update((0.0, 0.0, 0.0), DT, blocked_scan())
     assert cmd.stop_reason == "blocked" and not cmd.recovering and blind.recoveries == 0
     full = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0),
-                     config=NavigatorConfig(steering="yaw_rate"))
+                     config=NavigatorConfig(steering="yaw_rate", recovery=NO_ROUTE_PATH))
     assert full.update((0.0, 0.0, 0.0), DT, blocked_scan()).recovering
     turned = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0),
                        config=NavigatorConfig(steering="yaw_rate", view_fov_rad=fov))
@@ -513,7 +550,7 @@ def test_a_diffdrive_robot_with_nothing_clear_behind_turns_on_the_spot():
     from deploy.navigator import RecoveryConfig
 
     scan = np.vstack([blocked_scan(), [[-0.2, 0.0]]])  # a point just behind the back
-    no_facing = RecoveryConfig(face_route_rad=math.pi)  # not the turn toward the route
+    no_facing = RecoveryConfig(face_route_rad=math.pi, route_path_m=0.0)  # not the turn toward the route
     nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0),
                     config=NavigatorConfig(steering="yaw_rate", recovery=no_facing))
     pose = (0.0, 0.0, 0.0)
