@@ -25,8 +25,9 @@ within 1 m, else the goal's): it reverses with the nose swinging that way, then
 only while the next stretch of its sweep is clear of the scan's and the memory's points and lay in
 the LiDAR's field of view in a recent scan, at most `max_attempts` times in a row before it stays
 stopped; then it plans again. Blocked with the route's point off to one side (`face_route_rad`),
-it first turns to face it: the diffdrive robot on the spot, the car by a K-turn. Pass the whole
-scan, not only the planner's field of view.
+it first turns to face it: the diffdrive robot on the spot, the car by a K-turn. Before any of
+that, the diffdrive robot tracks the route's own way where its body keeps clear along it
+(`route_path_m`). Pass the whole scan, not only the planner's field of view.
 """
 import copy
 import functools
