@@ -361,8 +361,7 @@ class Navigator:
             if self._closest_inside < math.inf:  # inside the tolerance, and as close as it can get
                 return NavCommand(0.0, 0.0, "goal", replanned, self.plan)
             if replanned:
-                path = None if self.plan.safety_stop else self._route_path(pose)
-                self._route_path_world = path
+                self._route_path_world = None if self.plan.safety_stop else self._route_path(pose)
             if self._route_path_world is not None:  # no path of the grid free: the route's own way
                 speed, steer = self.tracker.update(self._route_path_world, pose, dt)
                 return NavCommand(float(speed), float(steer), None, replanned, self.plan)
