@@ -140,6 +140,8 @@ def markdown(summary: Dict[str, Any]) -> str:
 def sensor_text(sensor: Dict[str, Any]) -> str:
     if not sensor:
         return "-"
-    return "{lidar} ({beams} beams, {fov_deg:g} deg, {max_range_m:g} m); planner grid {planner_fov_deg:g} deg / " \
-           "{planner_range_m:g} m".format(**sensor)
+    noise = sensor.get("range_noise_std_m") or 0.0
+    return "{lidar} ({beams} beams, {fov_deg:g} deg, {max_range_m:g} m{noise}); planner grid " \
+           "{planner_fov_deg:g} deg / {planner_range_m:g} m".format(noise=f", range noise {noise:g} m" if noise else "",
+                                                                    **sensor)
 

@@ -136,7 +136,8 @@ def run_closed_loop(world: World, planner_kind: str = "smartbsp", models: Option
                 runlog.close()
             raise
         sensor = {"lidar": lidar.name, "beams": lidar.beams, "fov_deg": lidar.fov_deg, "max_range_m": lidar.max_range_m,
-                  "planner_fov_deg": spec.fov_deg, "planner_range_m": spec.range_m}
+                  "range_noise_std_m": lidar.range_noise_std_m, "planner_fov_deg": spec.fov_deg,
+                  "planner_range_m": spec.range_m}
     run = run_result(rec, world, world_file, planner_kind, result_models(models, planner.actors), vehicle,
                      tracker_name(trk), seed, planner.stats, nav.replans, nav.plan_latencies_s,
                      nav.plan.source if nav.plan is not None else None, nav.recoveries, sensor)

@@ -1,6 +1,6 @@
 """`smartbsp twin barn`: the BARN benchmark's worlds under the challenge's protocol (twin/barn.py).
 
-  smartbsp twin barn --dir DIR [--worlds 0,6,12|all] [--runs N] [--planner smartbsp|exact ...]
+  smartbsp twin barn --dir DIR [--worlds 0,6,12|all] [--runs N [--range-noise M]] [--planner smartbsp|exact ...]
                      [--vehicle jetracer|jackal|diffdrive] [--models DIR] [--jobs N]
                      [--engine local|ray] [--json FILE] [--out DIR]
 
@@ -20,6 +20,8 @@ from deploy.stack import PLANNERS, TRACKERS
 from smartbsp import validate as v
 from smartbsp.errors import InputError
 from smartbsp.files import write_json_atomic, write_text_atomic
+from smartbsp.lidar import lidar_for_vehicle
+from smartbsp.vehicle import VEHICLES as VEHICLE_PARAMS
 from twin import barn
 from twin.closed_loop import ClosedLoopConfig
 from twin.world import VEHICLES
@@ -34,7 +36,11 @@ def add_barn_arguments(p) -> None:
                    help="the BARN worlds: world_K.world and path_files/path_K.npy")
     p.add_argument("--worlds", default="all", help="'all' (the 50 test worlds 0, 6, ..., 294) or e.g. 0,6,12")
     p.add_argument("--runs", type=v.integer(1, 1000), default=1,
-                   help="runs per world (LiDAR noise seeds 0..N-1; default 1)")
+                   help="runs per world (LiDAR noise seeds 0..N-1; default 1). The twin is deterministic: "
+                        "without --range-noise the runs of a world are the same run")
+    p.add_argument("--range-noise", type=v.real(0.0, 0.5), default=0.0, metavar="M",
+                   help="Gaussian range noise of the LiDAR, standard deviation in m (default 0: exact ranges; "
+                        "the RPLIDAR A1's datasheet gives about 1%% of the range)")
     p.add_argument("--planner", action="append", choices=PLANNERS,
                    help="planner; repeat to run several (default smartbsp)")
     p.add_argument("--vehicle", choices=VEHICLES, default="jetracer", help="default jetracer")
@@ -70,6 +76,12 @@ def run_barn(args) -> int:
         log.warning("--max-time %g s: runs are cut short of the protocol's %g s limit", args.max_time,
                     barn.TIME_LIMIT_S)
         cfg = replace(cfg, max_sim_time_s=args.max_time)
+    if args.range_noise > 0.0:
+        lidar = lidar_for_vehicle(VEHICLE_PARAMS[args.vehicle])
+        cfg = replace(cfg, lidar=replace(lidar, range_noise_std_m=args.range_noise))
+    elif args.runs > 1:
+        log.warning("--runs %d without --range-noise: the twin is deterministic, so the %d runs of each world "
+                    "are the same run", args.runs, args.runs)
     out = args.out or os.path.join("runs", "barn", args.vehicle)
     models = _check_models(args.models, planners, barn.barn_world(args.dir, worlds[0]))
     tasks = [SweepTask(world=barn.world_path(args.dir, k), seed=r, planner=planner, models=args.models,

@@ -78,5 +78,26 @@ def test_barn_end_to_end_short_runs_and_resume(tmp_path, caplog):
     assert main(args[:-2] + ["--vehicle", "diffdrive", "--out", str(out)]) == 2
 
 
+def test_runs_differ_only_with_range_noise(tmp_path, caplog):
+    """The twin is deterministic: two runs of a world with an exact LiDAR are the same run (and the
+    command says so); with --range-noise they see different ranges (seeds 0 and 1) and drive apart,
+    and the table names the noise."""
+    def trajectories(extra, out):
+        args = ["twin", "barn", "--dir", BARN_DIR, "--worlds", "0", "--planner", "exact", "--max-time", "15.0",
+                "--runs", "2", "--out", str(out)] + extra
+        assert main(args) == 0
+        runs = [json.loads((out / "exact" / f"world_0_run_{r}" / "result.json").read_text()) for r in (0, 1)]
+        return runs, (out / "barn.md").read_text()
+
+    with caplog.at_level("WARNING"):
+        exact, md = trajectories([], tmp_path / "exact")
+    assert any("the same run" in r.getMessage() for r in caplog.records)
+    assert exact[0]["path_length_m"] == exact[1]["path_length_m"] and "range noise" not in md
+    noisy, md = trajectories(["--range-noise", "0.01"], tmp_path / "noisy")
+    assert noisy[0]["sensor"]["range_noise_std_m"] == 0.01 and "range noise 0.01 m" in md
+    assert noisy[0]["path_length_m"] != noisy[1]["path_length_m"]
+    assert main(["twin", "barn", "--dir", BARN_DIR, "--range-noise", "-0.1"]) == 2
+
+
 def test_missing_world_is_an_input_error(tmp_path):
     assert main(["twin", "barn", "--dir", str(tmp_path), "--worlds", "0", "--planner", "exact"]) == 2
