@@ -183,11 +183,8 @@ def test_recovery_backs_up_turning_toward_the_goal_then_replans():
 
 
 def test_no_recovery_when_something_is_behind():
-    from deploy.navigator import RecoveryConfig
-
-    # the route goes round the wall's end, and the K-turn toward it is tested on its own (above)
-    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0),
-                    config=NavigatorConfig(recovery=RecoveryConfig(face_legs=0)))
+    # the route goes round the wall's end; the K-turn toward it is tested on its own
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0), config=NO_K_TURN)
     scan = np.vstack([blocked_scan(), [[-0.2, 0.0]]])  # a point just behind the car's back
     cmd = nav.update((0, 0, 0), DT, scan)
     assert cmd.stop_reason == "blocked" and cmd.speed == 0.0 and not cmd.recovering
