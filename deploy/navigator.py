@@ -71,8 +71,9 @@ class RecoveryConfig:
     seen_m: float = 3.0
     max_attempts: int = 3  # consecutive recoveries without a free path before giving up the way
     # giving up the way: the route's stretch from `refuse_from_m` to `refuse_to_m` ahead is marked
-    # on the route map as if seen occupied, so that the route goes another way, and the attempts
-    # start again; after `max_refusals` of those the vehicle stays stopped
+    # on the route map as given up (costly, RouteMap.give_up), so that the route goes another way
+    # where there is one, and the attempts start again; after `max_refusals` of those the vehicle
+    # stays stopped
     max_refusals: int = 4
     refuse_from_m: float = 0.5
     refuse_to_m: float = 1.5
@@ -416,7 +417,8 @@ class Navigator:
         `forward_steer_rad`, or the diffdrive robot's turn on the spot, `length` in radians) keeps
         the body's clearance from every obstacle point (scan and memory) and covers only seen ground."""
         steps = np.linspace(0.0, length, max(int(math.ceil(abs(length) / 0.02)), 1) + 1)
-        if leg == "forward" and self.config.steering == "yaw_rate":
+        spin = leg == "forward" and self.config.steering == "yaw_rate"
+        if spin:
             poses = np.stack([np.zeros_like(steps), np.zeros_like(steps), self._side * steps], axis=1)
         else:
             k = self._leg_curvature(leg)
@@ -426,7 +428,6 @@ class Navigator:
                 x = np.where(abs(k) > 1e-9, np.sin(theta) / k, s)
                 y = np.where(abs(k) > 1e-9, (1.0 - np.cos(theta)) / k, 0.0)
             poses = np.stack([x, y, theta], axis=1)
-        spin = leg == "forward" and self.config.steering == "yaw_rate"
         return self._poses_clear(pose, poses, 0.0 if spin else abs(length))
 
     def _poses_clear(self, pose, poses: np.ndarray, travel: float) -> bool:
@@ -664,10 +665,17 @@ class Navigator:
             look = r.look_m / 0.2 if spin else r.look_m
             if self._leg_left <= 0.0 or not self._sweep_clear(pose, "forward", look):
                 return self._end_recovery(replanned)
-            if spin:
-                return NavCommand(0.0, self._side * r.turn, None, replanned, self.plan, True)
-            return NavCommand(r.speed_mps, self._side * r.forward_steer_rad, None, replanned, self.plan, True)
-        return NavCommand(-r.speed_mps, self._recovery_turn, None, replanned, self.plan, True)
+        return self._leg_command(replanned)
+
+    def _leg_command(self, replanned: bool) -> NavCommand:
+        """The current recovery leg's command: back along the reverse arc, forward at full lock
+        toward `_side`, or (the diffdrive robot's forward leg) a turn on the spot."""
+        r = self.config.recovery
+        if self._leg == "reverse":
+            return NavCommand(-r.speed_mps, self._recovery_turn, None, replanned, self.plan, True)
+        if self.config.steering == "yaw_rate":
+            return NavCommand(0.0, self._side * r.turn, None, replanned, self.plan, True)
+        return NavCommand(r.speed_mps, self._side * r.forward_steer_rad, None, replanned, self.plan, True)
 
     def _k_turn_tick(self, pose, replanned: bool) -> NavCommand:
         """One tick of the car's K-turn toward the route: done when the route's point lies within
@@ -683,9 +691,7 @@ class Navigator:
             over = self._leg_left <= 0.0 or not self._sweep_clear(pose, "forward", r.look_m)
         if over and not self._next_facing_leg(pose, "forward" if self._leg == "reverse" else "reverse"):
             return self._end_recovery(replanned)
-        if self._leg == "forward":
-            return NavCommand(r.speed_mps, self._side * r.forward_steer_rad, None, replanned, self.plan, True)
-        return NavCommand(-r.speed_mps, self._recovery_turn, None, replanned, self.plan, True)
+        return self._leg_command(replanned)
 
     def _end_recovery(self, replanned: bool) -> NavCommand:
         self._leg, self._k_turn = None, False
