@@ -33,6 +33,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from smartbsp.frames import finite_rows
 from smartbsp.grid import RINGS, SECTORS
 from smartbsp.vehicle import JETRACER
 
@@ -343,7 +344,7 @@ def _candidates(planner, plan) -> List[Dict[str, Any]]:
 
 
 def _cloud(now: int, points: np.ndarray, taken: Sequence[float]) -> Dict[str, Any]:
-    finite = points[np.isfinite(points).all(axis=1)].astype("<f4")
+    finite = finite_rows(points).astype("<f4")
     return {"timestamp": fx.time_of(now), "frame_id": ODOM, "pose": fx.pose2d(*taken), "point_stride": 8,
             "fields": [{"name": "x", "offset": 0, "type": fx.FLOAT32}, {"name": "y", "offset": 4, "type": fx.FLOAT32}],
             "data": base64.b64encode(finite.tobytes()).decode("ascii")}
