@@ -41,6 +41,10 @@ class RouteConfig:
     blocked_cost: float = 25.0
     soft_cost: float = 3.0
     given_up_cost: float = 100.0  # a cell of a way the navigator gave up (`give_up`): costly, never forbidden
+    # the cells up to this far behind each point, seen from the LiDAR, cost `behind_cost` (never
+    # forbidden): an obstacle has depth, and the unseen inside of two boxes that touch is no way
+    behind_m: float = 0.2
+    behind_cost: float = 25.0
     lookahead_m: float = 1.5
     period_s: float = 0.5
     # bound on one search's work (cells taken from the queue); past it, the route to the cell
@@ -56,8 +60,8 @@ class RouteConfig:
                 raise ValueError(f"route {name} must be > 0, got {getattr(self, name)!r}")
         if self.clearance_m < 0.0 or self.soft_m < 0.0 or self.max_cells < 100 or self.max_expansions < 1:
             raise ValueError("route clearance_m and soft_m must be >= 0, max_cells >= 100, max_expansions >= 1")
-        if self.blocked_cost < 1.0 or self.soft_cost < 1.0 or self.given_up_cost < 1.0:
-            raise ValueError("route blocked_cost, soft_cost and given_up_cost must be >= 1")
+        if min(self.blocked_cost, self.soft_cost, self.given_up_cost, self.behind_cost) < 1.0 or self.behind_m < 0.0:
+            raise ValueError("route blocked_cost, soft_cost, given_up_cost and behind_cost must be >= 1, behind_m >= 0")
 
 
 _STEPS = [(di, dj, math.hypot(di, dj)) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
@@ -78,6 +82,7 @@ class RouteMap:
         self.shape = (int(math.ceil(span[0] / self.cell_m)) + 1, int(math.ceil(span[1] / self.cell_m)) + 1)
         self.occupied = np.zeros(self.shape, dtype=bool)
         self.given_up = np.zeros(self.shape, dtype=bool)  # the cells of ways given up (`give_up`)
+        self.behind = np.zeros(self.shape, dtype=bool)  # the cells just behind a point (`add`)
         self.goal = np.asarray(goal_xy[:2], dtype=np.float64)
         self._costs: Optional[List[float]] = None  # per cell, flat; None: the map changed since
         self.route: Optional[np.ndarray] = None  # [K, 2] the latest route, car to goal (cell centres)
@@ -95,8 +100,15 @@ class RouteMap:
         return int(np.clip(ij[0], 0, self.shape[0] - 1)), int(np.clip(ij[1], 0, self.shape[1] - 1))
 
     def add(self, points_world: np.ndarray, lidar_xy: Sequence[float]) -> None:
-        """Mark the cells of the points within `max_range_m` of the LiDAR at `lidar_xy`."""
-        self._mark(self.occupied, within(points_world, lidar_xy, self.config.max_range_m))
+        """Mark the cells of the points within `max_range_m` of the LiDAR at `lidar_xy`, and the
+        cells up to `behind_m` behind them along the beam."""
+        points = within(points_world, lidar_xy, self.config.max_range_m)
+        self._mark(self.occupied, points)
+        if self.config.behind_m > 0.0 and len(points):
+            dx, dy = points[:, 0] - float(lidar_xy[0]), points[:, 1] - float(lidar_xy[1])
+            ux, uy = dx / np.maximum(np.hypot(dx, dy), 1e-9), dy / np.maximum(np.hypot(dx, dy), 1e-9)
+            for depth in np.arange(0.5 * self.cell_m, self.config.behind_m + 1e-9, 0.5 * self.cell_m):
+                self._mark(self.behind, np.stack([points[:, 0] + depth * ux, points[:, 1] + depth * uy], axis=1))
 
     def give_up(self, points_world: np.ndarray) -> None:
         """Mark the cells of `points_world` as a way given up, and search again at the next
@@ -120,10 +132,11 @@ class RouteMap:
         """Cost of stepping onto each cell, flat over the map padded with one marked cell all round
         (the search needs no bounds checks); inf for a marked cell."""
         c = self.config
-        near = _dilate(self.occupied, c.clearance_m / self.cell_m)
-        soft = _dilate(self.occupied, (c.clearance_m + c.soft_m) / self.cell_m)
+        near = dilate(self.occupied, c.clearance_m / self.cell_m)
+        soft = dilate(self.occupied, (c.clearance_m + c.soft_m) / self.cell_m)
         cost = np.where(soft, c.soft_cost, 1.0)
         cost = np.where(near, c.blocked_cost, cost)
+        cost = np.where(self.behind, np.maximum(cost, c.behind_cost), cost)
         cost = np.where(self.given_up, np.maximum(cost, c.given_up_cost), cost)
         cost = np.where(self.occupied, math.inf, cost)
         return np.pad(cost, 1, constant_values=math.inf).ravel().tolist()
@@ -232,7 +245,7 @@ class RouteMap:
         return self.origin + (ij + 0.5) * self.cell_m
 
 
-def _dilate(mask: np.ndarray, radius_cells: float) -> np.ndarray:
+def dilate(mask: np.ndarray, radius_cells: float) -> np.ndarray:
     """Cells within `radius_cells` (centre to centre) of a True cell. Row by row: the mask dilated
     along its rows by the disc's half-width w at each row offset di, shifted by di (about 4 r
     array passes instead of one per cell of the disc)."""

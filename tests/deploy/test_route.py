@@ -68,6 +68,26 @@ def test_points_beyond_the_mapping_range_and_outside_the_map_are_not_marked():
     assert m.occupied.sum() == 1 and m.occupied[m.cell((1.95, 0.0))]
 
 
+def test_the_cells_just_behind_a_point_along_its_beam_are_costly_never_forbidden():
+    """A wall seen from the origin: the cells up to `behind_m` beyond each point, along the beam from
+    the LiDAR (straight on and slanting), cost `behind_cost`; the cells before the wall, or farther
+    behind, do not; a goal in that band is still reached."""
+    c = RouteConfig()
+    m = RouteMap(c, (0.0, 0.0), (4.0, 0.0))
+    m.add(np.stack([np.full(81, 1.0), np.linspace(-1.0, 1.0, 81)], axis=1), (0.0, 0.0))
+    slant = (1.0, 0.8) + (c.behind_m - 0.02) * np.array([1.0, 0.8]) / math.hypot(1.0, 0.8)
+    for behind in ((1.1, 0.0), (1.0 + c.behind_m - 0.02, 0.0), tuple(slant)):
+        assert m.behind[m.cell(behind)] and not m.occupied[m.cell(behind)]
+    for clear in ((0.85, 0.0), (1.0 + c.behind_m + 0.15, 0.0), (1.2, 1.3)):
+        assert not m.behind[m.cell(clear)]
+    costs = np.asarray(m._cell_costs()).reshape(m.shape[0] + 2, m.shape[1] + 2)[1:-1, 1:-1]
+    far = m.cell((1.0 + c.behind_m - 0.02, 0.0))  # beyond the wall's clearance band
+    assert costs[far] == c.behind_cost
+    walled = RouteMap(c, (0.0, 0.0), (1.15, 0.0))  # the goal in the band
+    walled.add(np.array([[1.0, y] for y in np.linspace(-3.0, 3.0, 241)]), (0.0, 0.0))
+    assert walled.waypoint((0.0, 0.0), 0.0) is not None
+
+
 def test_a_car_beside_an_obstacle_still_gets_a_route_and_a_closed_ring_gets_none():
     m = RouteMap(RouteConfig(), (0.0, 0.0), (3.0, 0.0))
     m.add(np.array([[0.0, 0.12]]), (0.0, 0.0))  # inside the car's clearance: costly, not forbidden
@@ -142,11 +162,11 @@ def test_a_wall_across_the_way_as_long_as_the_trip_is_rounded():
 def test_the_cost_maps_dilation_is_every_cell_within_the_radius_of_a_marked_one(radius):
     """Against the brute force: a cell is dilated when some marked cell's centre lies within
     `radius` cells of its own (the disc of the vehicle's clearance and the soft band)."""
-    from deploy.route import _dilate
+    from deploy.route import dilate
 
     mask = np.random.default_rng(int(radius * 10)).random((23, 31)) < 0.04
     marked = np.argwhere(mask)
     cells = np.argwhere(np.ones_like(mask))
     d2 = ((cells[:, None, :] - marked[None, :, :]) ** 2).sum(axis=-1)
     expected = (d2 <= radius * radius).any(axis=1).reshape(mask.shape)
-    np.testing.assert_array_equal(_dilate(mask, radius), expected)
+    np.testing.assert_array_equal(dilate(mask, radius), expected)
