@@ -27,7 +27,8 @@ the LiDAR's field of view in a recent scan, at most `max_attempts` times in a ro
 stopped; then it plans again. Blocked with the route's point off to one side (`face_route_rad`),
 it first turns to face it: the diffdrive robot on the spot, the car by a K-turn. Before any of
 that, the diffdrive robot tracks the route's own way where its body keeps clear along it
-(`route_path_m`). Pass the whole scan, not only the planner's field of view.
+(`route_path_m`), and the car searches the arcs it can steer for a way along the route
+(deploy.lattice, `search_progress_m`). Pass the whole scan, not only the planner's field of view.
 """
 import copy
 import functools
@@ -41,6 +42,8 @@ import numpy as np
 from smartbsp.frames import compose, finite_rows, to_child, to_parent, within, wrap_angle
 from smartbsp.vehicle import JETRACER
 
+from . import lattice
+from .lattice import LatticeConfig, LatticePath
 from .planner import Plan, Planner
 from .route import RouteConfig, RouteMap
 
@@ -49,7 +52,7 @@ from .route import RouteConfig, RouteMap
 class RecoveryConfig:
     """What to do after a stop with no free path. Body-frame figures default to the JetRacer."""
 
-    enabled: bool = True
+    enabled: bool = True  # False: stop and stay stopped (no route path, no search, no recovery)
     speed_mps: float = 0.15
     distance_m: float = 0.4  # the reverse leg
     turn: float = 0.25  # reversing: steering angle (rad) for the car, yaw rate (rad/s) for the diffdrive robot
@@ -60,6 +63,7 @@ class RecoveryConfig:
     forward_distance_m: float = 0.0
     forward_steer_rad: float = JETRACER.max_steer_rad
     wheelbase_m: float = JETRACER.wheelbase_m
+    steer_rate_radps: float = JETRACER.max_steer_rate_radps  # how fast the steering moves (the search's arcs)
     rear_x_m: float = JETRACER.body_center_x_m - JETRACER.length_m / 2.0  # the car's back, body frame
     front_x_m: float = JETRACER.body_center_x_m + JETRACER.length_m / 2.0  # and its front
     half_width_m: float = JETRACER.width_m / 2.0 + 0.03  # with the clearance kept from every point
@@ -70,6 +74,9 @@ class RecoveryConfig:
     # odometry drift grows with the distance driven
     seen_m: float = 3.0
     max_attempts: int = 3  # consecutive recoveries without a free path before giving up the way
+    # the count starts again once a free path is found this far (m) from where the first of them
+    # began: a path found a few centimetres on leads back into the same trap
+    attempts_reset_m: float = 1.0
     # giving up the way: the route's stretch from `refuse_from_m` to `refuse_to_m` ahead is marked
     # on the route map as given up (costly, RouteMap.give_up), so that the route goes another way
     # where there is one, and the attempts start again; after `max_refusals` of those the vehicle
@@ -92,6 +99,12 @@ class RecoveryConfig:
     # keeps its clearance along this much of it (checked again at every scan); 0: off. Not the
     # car: it cuts the route's sharp bends, finds its way blocked a scan later, and backs out
     route_path_m: float = 0.8
+    # the car with no path of the grid free (or a point in its stop zone) searches the arcs it can
+    # steer, forward and back, for a way this far along the route (deploy.lattice); it takes the way
+    # only if it gains `search_gain_m`, and follows it to its end, searching again at the end of
+    # each arc and when a scan finds the rest no longer clear; 0: off
+    search_progress_m: float = 1.2
+    search_gain_m: float = 0.3
     # the diffdrive robot with nothing clear behind turns on the spot this far (rad) instead
     spin_rad: float = 0.8
 
@@ -211,6 +224,7 @@ class NavCommand:
     replanned: bool = False
     plan: Optional[Plan] = None
     recovering: bool = False  # backing up after a stop with no free path
+    searching: bool = False  # the car drives a way its arcs found along the route (deploy.lattice)
 
 
 # goal: reached; blocked: no free path; safety_stop: a point in the stop zone; scan_timeout: no scan
@@ -253,10 +267,17 @@ class Navigator:
         self._side = 0.0  # recovery: +1 turn the nose left, -1 right
         self._recovery_turn = 0.0  # the reverse leg's steering angle or yaw rate
         self._recovery_attempts = 0
+        self._attempts_from: Optional[Tuple[float, float]] = None  # where the first of them began
         self._route_path_world: Optional[np.ndarray] = None  # the route's way, tracked while the grid is blocked
+        self.distance_m = 0.0  # distance driven
+        self.last_command = NavCommand(0.0, 0.0, "no_scan_yet")  # what `update` returned last
+        self._search: Optional[LatticePath] = None  # the car's way by its arcs (_search_way), poses in the world
+        self._search_next_m = 0.0  # the distance at which its first arc ends: search again
+        self._search_until_m = 0.0  # the distance at which the way first searched ends: its end
         self._k_turn = False  # the car's recovery is a K-turn toward the route (_start_facing_route)
         self._facing_legs = 0  # and may start this many more legs
         self.recoveries = 0
+        self.searches = 0  # ways found by the car's search (_search_way) and followed
         self.refusals = 0  # ways given up (_refuse_way)
         self._refused_at_m = -math.inf  # travel_m at the latest
         self._last_recovery_pose: Optional[Tuple[float, float, float]] = None
@@ -320,11 +341,16 @@ class Navigator:
                scan_pose: Optional[Sequence[float]] = None) -> NavCommand:
         """One control tick. `scan_points_body`: the latest scan's points in the body frame, taken
         at `scan_pose` (default: `pose`), or None when no new scan arrived since the last tick."""
+        self.last_command = self._update(pose, dt, scan_points_body, scan_pose)
+        return self.last_command
+
+    def _update(self, pose, dt, scan_points_body, scan_pose) -> NavCommand:
         self._clock += dt
         xy = (float(pose[0]), float(pose[1]))
         if self._last_xy is not None:
             step = float(np.hypot(xy[0] - self._last_xy[0], xy[1] - self._last_xy[1]))
             self._driven += step
+            self.distance_m += step
             self.travel_m += step + TURN_TRAVEL_M * abs(wrap_angle(float(pose[2]) - self._last_yaw))
         self._last_xy, self._last_yaw = xy, float(pose[2])
         if self.route is None and self.config.route.enabled:
@@ -358,6 +384,9 @@ class Navigator:
             return self._recover(pose, replanned)
         if self.plan is None:
             return NavCommand(0.0, 0.0, "no_scan_yet")
+        if self._search_way(pose, scan_world is not None):
+            speed = self.config.recovery.speed_mps * float(self._search.directions[0])
+            return NavCommand(speed, float(self._search.steers[0]), None, replanned, self.plan, searching=True)
         if not self.plan.ok or self.plan.safety_stop:
             if self._closest_inside < math.inf:  # inside the tolerance, and as close as it can get
                 return NavCommand(0.0, 0.0, "goal", replanned, self.plan)
@@ -370,7 +399,8 @@ class Navigator:
             if replanned and self._start_recovery(pose):
                 return self._recover(pose, replanned)
             return NavCommand(0.0, 0.0, reason, replanned, self.plan)
-        self._recovery_attempts = 0
+        if self._attempts_from is None or math.dist(xy, self._attempts_from) > self.config.recovery.attempts_reset_m:
+            self._recovery_attempts, self._attempts_from = 0, None
         speed, steer = self.tracker.update(self.path_world, pose, dt)
         return NavCommand(float(speed), float(steer), None, replanned, self.plan)
 
@@ -382,7 +412,7 @@ class Navigator:
         actors chose; the route, on 0.1 m cells, knows a way through a gap the body fits with a
         sharp bend just past it, which none of them has and the robot can turn on the spot."""
         r = self.config.recovery
-        if (self.config.steering != "yaw_rate" or r.route_path_m <= 0.0 or self.route is None
+        if (not r.enabled or self.config.steering != "yaw_rate" or r.route_path_m <= 0.0 or self.route is None
                 or self.target is None or self.target is self.goal):
             return None
         steps = np.arange(0.0, r.route_path_m + r.look_m + 1e-9, 0.1)
@@ -404,11 +434,67 @@ class Navigator:
             return None
         return to_parent(poses[:, :2], pose)
 
+    def _search_way(self, pose, new_scan: bool) -> bool:
+        """The car with no path of the grid free, or a point in its stop zone: whether it drives a
+        way along the route by the arcs it can steer (deploy.lattice). The way is searched at such
+        a scan; if it gains `search_gain_m` along the route and the body keeps its clearance all
+        along it and covers only seen ground, the car follows it to its end (the grid's plans wait),
+        steering its first arc, and searching again where that arc ends or when a scan finds the
+        rest of the way no longer clear; it stops following when a search finds no such way. Then
+        the grid's paths again, or the recovery."""
+        if self._search is not None and self.distance_m >= self._search_until_m:
+            self._search = None  # followed to its end
+        if not new_scan or (self._search is None and self.plan.ok and not self.plan.safety_stop):
+            return self._search is not None
+        if self._search is None or self.distance_m >= self._search_next_m or not self._rest_clear(pose):
+            found = self._lattice_way(pose)
+            if found is None:
+                self._search = None
+                return False
+            length = float(np.sum(np.hypot(*np.diff(found.poses[:, :2], axis=0).T)))
+            if self._search is None:
+                self._search_until_m = self.distance_m + length
+                self.searches += 1
+            self._search = found._replace(poses=np.column_stack([to_parent(found.poses[:, :2], pose),
+                                                                  found.poses[:, 2] + pose[2]]))
+            self._search_next_m = self.distance_m + length / len(found.steers)
+        return True
+
+    def _rest_clear(self, pose) -> bool:
+        """The way followed, from its pose nearest the car on, still keeps the body's clearance."""
+        poses = self._search.poses
+        k = int(np.argmin(np.hypot(poses[:, 0] - pose[0], poses[:, 1] - pose[1])))
+        rest = np.column_stack([to_child(poses[k:, :2], pose), poses[k:, 2] - pose[2]])
+        travel = float(np.sum(np.hypot(*np.diff(poses[k:, :2], axis=0).T))) + math.dist(poses[k, :2], pose[:2])
+        return self._poses_clear(pose, rest, travel)
+
+    def _lattice_way(self, pose) -> Optional[LatticePath]:
+        """deploy.lattice's way along the route from `pose` (body frame), or None: not a car, no
+        route, no way that gains `search_gain_m`, or one whose body rectangle does not keep clear."""
+        r = self.config.recovery
+        if (not r.enabled or self.config.steering != "ackermann" or r.search_progress_m <= 0.0 or self.route is None
+                or self.target is None or self.target is self.goal):
+            return None
+        config = LatticeConfig(r.wheelbase_m, r.forward_steer_rad, r.rear_x_m, r.front_x_m, r.half_width_m,
+                               progress_m=r.search_progress_m, steer_rate_radps=r.steer_rate_radps,
+                               speed_mps=r.speed_mps)
+        ahead = np.arange(0.0, r.search_progress_m + 0.6 + 1e-9, 0.1)
+        way = to_child(np.array([self.route.along(pose, d) for d in ahead]), pose)
+        reach = ahead[-1] + config.step_m + 0.5
+        last = self.last_command  # the steering is where that left it
+        found = lattice.search(within(self._obstacles_body(pose, reach), (0.0, 0.0), reach), way, config,
+                               last.steer, -1.0 if last.speed < 0 else 1.0)
+        if found is None or found.progress_m < r.search_gain_m:
+            return None
+        length = float(np.sum(np.hypot(*np.diff(found.poses[:, :2], axis=0).T)))
+        return found if self._poses_clear(pose, found.poses, length) else None
+
     # -- recovery ------------------------------------------------------------------------------
 
-    def _obstacles_body(self, pose) -> np.ndarray:
-        """The latest scan and the memory's points near the car, in the body frame at `pose`."""
-        near = self.memory.near(pose, 1.0)
+    def _obstacles_body(self, pose, radius: float) -> np.ndarray:
+        """The latest scan and the memory's points within `radius` of the car, in the body frame at
+        `pose` (the scan in full: the caller takes what it needs)."""
+        near = self.memory.near(pose, radius)
         pts = near if self._scan_world is None else np.concatenate([self._scan_world, near])
         return to_child(pts, pose)
 
@@ -439,7 +525,7 @@ class Navigator:
         # only points the body can reach: each pose lies within `travel` of this one (none for a
         # turn on the spot), and the body within its farthest corner of its pose
         reach = travel + math.hypot(max(abs(rear), abs(front)), half) + 0.01
-        pts = within(self._obstacles_body(pose), (0.0, 0.0), reach)
+        pts = within(self._obstacles_body(pose, reach), (0.0, 0.0), reach)
         # every point in the body frame of every pose along the leg, [poses, points]
         c, sn = np.cos(poses[:, 2:3]), np.sin(poses[:, 2:3])
         dx, dy = pts[None, :, 0] - poses[:, :1], pts[None, :, 1] - poses[:, 1:2]
@@ -507,8 +593,7 @@ class Navigator:
         committed = self.planner.committed_side
         if committed:
             return float(committed)
-        pts = self._obstacles_body(pose)
-        pts = pts[(np.hypot(pts[:, 0], pts[:, 1]) <= 1.0)]
+        pts = within(self._obstacles_body(pose, 1.0), (0.0, 0.0), 1.0)
         left, right = int((pts[:, 1] > 0).sum()), int((pts[:, 1] < 0).sum())
         if left != right:
             return 1.0 if left < right else -1.0
@@ -543,9 +628,14 @@ class Navigator:
             if not self._start_spin(pose):
                 self._refuse_way(pose)
                 return False
+        self._count_attempt(pose)
+        return True
+
+    def _count_attempt(self, pose) -> None:
+        if self._recovery_attempts == 0:
+            self._attempts_from = (float(pose[0]), float(pose[1]))
         self._recovery_attempts += 1
         self.recoveries += 1
-        return True
 
     def _refuse_way(self, pose) -> bool:
         """Give up the route's way ahead when `max_attempts` recoveries found no free path into it,
@@ -568,7 +658,7 @@ class Navigator:
         self.route.give_up((np.array(stretch)[:, None, :] + disc[None]).reshape(-1, 2))
         self.refusals += 1
         self._refused_at_m = self.travel_m
-        self._recovery_attempts = 0
+        self._recovery_attempts, self._attempts_from = 0, None
         return True
 
     def _start_spin(self, pose) -> bool:
@@ -614,8 +704,7 @@ class Navigator:
             if not (self._next_facing_leg(pose, "forward") or self._next_facing_leg(pose, "reverse")):
                 return False
             self._k_turn = True
-            self._recovery_attempts += 1  # a K-turn moves the car: one of the bounded attempts
-            self.recoveries += 1
+            self._count_attempt(pose)  # a K-turn moves the car: one of the bounded attempts
             return True
         if not self._sweep_clear(pose, "forward", r.look_m / 0.2):  # as the leg checks it (_recover)
             return False

@@ -71,7 +71,7 @@ PLANNING_CYCLE = fx.object_schema("smartbsp.PlanningCycle", {
                "body's axes; points are little-endian float64 x, y pairs) and its decision")
 COMMAND = fx.object_schema("smartbsp.Command", {
     "timestamp": fx.TIME, "speed": fx.NUMBER, "steer": fx.NUMBER, "stop_reason": fx.STRING,
-    "replanned": fx.BOOLEAN, "recovering": fx.BOOLEAN,
+    "replanned": fx.BOOLEAN, "recovering": fx.BOOLEAN, "searching": fx.BOOLEAN,
 }, description="The navigator's command of one control tick (steer: rad, or rad/s for a yaw-rate robot)")
 STATUS = fx.object_schema("smartbsp.Status", {"timestamp": fx.TIME, "counters": {"type": "object"}},
                     description="Counters of the planner, the navigator and the caller (bridge, LiDAR), once a second")
@@ -220,8 +220,10 @@ class RunLog:
         self._pending.clear()
         self._write("/cmd", now, {"timestamp": fx.time_of(now), "speed": float(cmd.speed), "steer": float(cmd.steer),
                                   "stop_reason": cmd.stop_reason or "", "replanned": bool(cmd.replanned),
-                                  "recovering": bool(getattr(cmd, "recovering", False))})
-        self._status = dict(status or {}, replans=int(nav.replans), recoveries=int(getattr(nav, "recoveries", 0)))
+                                  "recovering": bool(getattr(cmd, "recovering", False)),
+                                  "searching": bool(getattr(cmd, "searching", False))})
+        self._status = dict(status or {}, replans=int(nav.replans), recoveries=int(getattr(nav, "recoveries", 0)),
+                            searches=int(getattr(nav, "searches", 0)))
         if self._scene_due:
             self._scene(now)
         if started - self._last_flush >= self._flush_interval_s:

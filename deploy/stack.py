@@ -124,7 +124,8 @@ def navigator_config(vehicle, lidar_xy: Sequence[float], goal_tolerance_m: float
                               front_x_m=vehicle.body_center_x_m + vehicle.length_m / 2.0,
                               half_width_m=vehicle.width_m / 2.0 + SIDE_MARGIN_M,
                               wheelbase_m=vehicle.wheelbase_m if car else RecoveryConfig.wheelbase_m,
-                              forward_steer_rad=vehicle.max_steer_rad if car else RecoveryConfig.forward_steer_rad)
+                              forward_steer_rad=vehicle.max_steer_rad if car else RecoveryConfig.forward_steer_rad,
+                              steer_rate_radps=vehicle.max_steer_rate_radps if car else RecoveryConfig.steer_rate_radps)
     return NavigatorConfig(replan_fraction=replan_fraction, goal_tolerance_m=goal_tolerance_m,
                            planning_origin_m=(float(lidar_xy[0]), float(lidar_xy[1])),
                            steering=vehicle.steering, view_yaw_rad=lidar.mount_yaw_rad,

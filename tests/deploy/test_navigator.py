@@ -15,9 +15,10 @@ L = 0.145
 DT = 0.02
 
 
-# the car's classic recovery (backing up), without the K-turn toward the route that a blocked car
-# starts first when the route's point lies off its heading (tested on its own)
-NO_K_TURN = NavigatorConfig(recovery=RecoveryConfig(face_legs=0))
+# the car's classic recovery (backing up), without what a blocked car tries first (each tested on
+# its own): the search of its arcs for a way along the route, and the K-turn toward the route
+CLASSIC_CAR = RecoveryConfig(face_legs=0, search_progress_m=0.0)
+NO_K_TURN = NavigatorConfig(recovery=CLASSIC_CAR)
 # the diffdrive robot's recovery, without the route's own way that it tracks first where its body
 # keeps clear along it (tested on its own)
 NO_ROUTE_PATH = RecoveryConfig(route_path_m=0.0)
@@ -154,8 +155,9 @@ def blocked_scan():
 def test_recovery_backs_up_turning_toward_the_goal_then_replans():
     from deploy.navigator import RecoveryConfig
 
-    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0),  # no K-turn toward the route
-                    config=NavigatorConfig(recovery=RecoveryConfig(forward_distance_m=0.3, face_legs=0)))
+    classic = RecoveryConfig(forward_distance_m=0.3, face_legs=0, search_progress_m=0.0)  # as CLASSIC_CAR
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0),
+                    config=NavigatorConfig(recovery=classic))
     pose = (0.0, 0.0, 0.0)
     cmd = nav.update(pose, DT, blocked_scan())
     assert cmd.recovering and cmd.speed < 0 and cmd.stop_reason is None
@@ -256,12 +258,49 @@ def test_recovery_gives_up_after_max_attempts():
     assert off.refusals == 0 and off.recoveries == r.max_attempts
 
 
+def test_a_blocked_car_drives_the_way_its_arcs_find_along_the_route_never_into_a_point():
+    """A wall across the car's whole view, the goal off to the left behind its end: no path of the
+    grid is free, and the car drives the way deploy.lattice finds along the route (its steering
+    moving at the JetRacer's 3 rad/s here as in the search) round the wall's end, its body never
+    covering a wall point; a point on the rest of that way makes it search again; the diffdrive
+    robot never searches."""
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(0.0, 3.0))
+    r = nav.config.recovery
+    wall = blocked_scan()  # in the world frame: the car starts at the origin
+    pose, steering = (0.0, 0.0, 0.0), 0.0
+    cmd = nav.update(pose, DT, wall)
+    assert not cmd.plan.ok and not cmd.recovering and cmd.stop_reason is None
+    assert abs(cmd.speed) == r.speed_mps and cmd.searching and nav.searches == 1
+    ahead = nav._search.poses[len(nav._search.poses) // 2]
+    nav._scan_world = np.vstack([nav._scan_world, ahead[:2]])  # a point on the rest of the way
+    assert not nav._rest_clear(pose)
+    nav._scan_world = nav._scan_world[:-1]
+    searched = 0
+    for tick in range(1000):
+        steering += max(min(cmd.steer - steering, r.steer_rate_radps * DT), -r.steer_rate_radps * DT)
+        pose = step(pose, cmd.speed, steering)
+        body = to_child(wall, pose)
+        inside = (body[:, 0] >= r.rear_x_m) & (body[:, 0] <= r.front_x_m) & (np.abs(body[:, 1]) <= r.half_width_m)
+        assert not inside.any()
+        cmd = nav.update(pose, DT, body if tick % 5 == 4 else None)
+        searched += cmd.searching
+        if cmd.plan is not None and cmd.plan.ok and not cmd.searching:
+            break
+    assert searched > 50 and pose[2] > 1.0 and pose[1] > 0.3  # round the wall's left end, facing the goal
+    assert nav.recoveries == 0
+    robot = Navigator(Planner(None), PurePursuitTracker(), goal_world=(0.0, 3.0),
+                      config=NavigatorConfig(steering="yaw_rate"))
+    robot.update((0.0, 0.0, 0.0), DT, wall)
+    assert robot._lattice_way((0.0, 0.0, 0.0)) is None and robot._search is None
+
+
 def test_the_blocked_car_k_turns_to_face_the_route_at_full_lock_never_into_a_point():
     """A wall across the car's whole view, the goal off to the left behind its end: the car turns
     to face the route's point `face_look_m` ahead by legs at full lock (forward turning left, back
     with the nose swinging left), each at most `face_leg_m`, at most `face_legs` of them, and
     stops facing it within `face_route_rad`; the whole turn is one of the bounded attempts."""
-    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(0.0, 3.0))
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(0.0, 3.0),
+                    config=NavigatorConfig(recovery=RecoveryConfig(search_progress_m=0.0)))  # no search first
     r = nav.config.recovery
     wall = blocked_scan()  # in the world frame: the car starts at the origin
     pose = (0.0, 0.0, 0.0)
@@ -504,11 +543,12 @@ def test_recovery_turns_toward_the_side_the_route_goes():
     """Blocked by a wall whose open end is to the right while the goal lies to the left and a post
     behind on the right puts more points on that side: the route goes round the right end, and the
     recovery swings the nose right, against both the goal's side and the points' rule."""
-    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 1.0))
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 1.0),
+                    config=NavigatorConfig(recovery=RecoveryConfig(search_progress_m=0.0)))  # no search first
     wall = np.stack([np.full(141, 0.3), np.linspace(-0.95, 6.0, 141)], axis=1)  # x = 0.3: blocks every path
     post = (-0.6, -0.7) + 0.05 * np.stack([np.cos(np.arange(40)), np.sin(np.arange(40))], axis=1)
     cmd = nav.update((0.0, 0.0, 0.0), DT, np.vstack([wall, post]))
-    pts = nav._obstacles_body((0.0, 0.0, 0.0))
+    pts = nav._obstacles_body((0.0, 0.0, 0.0), 1.0)
     near = pts[np.hypot(pts[:, 0], pts[:, 1]) <= 1.0]
     assert (near[:, 1] < 0).sum() > (near[:, 1] > 0).sum()  # the points' rule alone would pick the left
     assert nav.target[1] < -0.1 and cmd.recovering and nav._side == -1.0
