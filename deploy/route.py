@@ -9,11 +9,13 @@ keeps a coarse occupancy grid in the odometry frame (`RouteConfig.cell_m`, every
 free). Cells within the vehicle's half width (plus margin) of a marked cell cost `blocked_cost`
 per step rather than being forbidden, so that a route exists even when the car stands close to an
 obstacle; marked cells are forbidden; a band `soft_m` beyond costs `soft_cost`, which keeps the
-route in the middle of gaps; the cells of a way the navigator gave up (`give_up`) cost
-`given_up_cost`, never forbidden. The planner is then given the point `lookahead_m` along the route
-instead of the goal. The goal itself still decides arrival. On the car the search runs in a thread
-of its own (`background`), so that the drive loop never waits for it. docs/planner.md, "Route",
-has the rule and its limits (odometry drift smears the map; a moved obstacle stays marked).
+route in the middle of gaps; the cells up to `behind_m` behind a point along its beam cost
+`behind_cost` (an obstacle has depth); the cells of a way the navigator gave up (`give_up`) cost
+`given_up_cost`; neither is ever forbidden. The planner is then given the point `lookahead_m`
+along the route instead of the goal. The goal itself still decides arrival. On the car the search
+runs in a thread of its own (`background`), so that the drive loop never waits for it.
+docs/planner.md, "Route", has the rule and its limits (odometry drift smears the map; a moved
+obstacle stays marked).
 """
 import heapq
 import math
