@@ -74,9 +74,6 @@ class RecoveryConfig:
     # odometry drift grows with the distance driven
     seen_m: float = 3.0
     max_attempts: int = 3  # consecutive recoveries without a free path before giving up the way
-    # the count starts again once a free path is found this far (m) from where the first of them
-    # began: a path found a few centimetres on leads back into the same trap
-    attempts_reset_m: float = 1.0
     # giving up the way: the route's stretch from `refuse_from_m` to `refuse_to_m` ahead is marked
     # on the route map as given up (costly, RouteMap.give_up), so that the route goes another way
     # where there is one, and the attempts start again; after `max_refusals` of those the vehicle
@@ -267,7 +264,6 @@ class Navigator:
         self._side = 0.0  # recovery: +1 turn the nose left, -1 right
         self._recovery_turn = 0.0  # the reverse leg's steering angle or yaw rate
         self._recovery_attempts = 0
-        self._attempts_from: Optional[Tuple[float, float]] = None  # where the first of them began
         self._route_path_world: Optional[np.ndarray] = None  # the route's way, tracked while the grid is blocked
         self.distance_m = 0.0  # distance driven
         self.last_command = NavCommand(0.0, 0.0, "no_scan_yet")  # what `update` returned last
@@ -399,8 +395,7 @@ class Navigator:
             if replanned and self._start_recovery(pose):
                 return self._recover(pose, replanned)
             return NavCommand(0.0, 0.0, reason, replanned, self.plan)
-        if self._attempts_from is None or math.dist(xy, self._attempts_from) > self.config.recovery.attempts_reset_m:
-            self._recovery_attempts, self._attempts_from = 0, None
+        self._recovery_attempts = 0
         speed, steer = self.tracker.update(self.path_world, pose, dt)
         return NavCommand(float(speed), float(steer), None, replanned, self.plan)
 
@@ -628,12 +623,10 @@ class Navigator:
             if not self._start_spin(pose):
                 self._refuse_way(pose)
                 return False
-        self._count_attempt(pose)
+        self._count_attempt()
         return True
 
-    def _count_attempt(self, pose) -> None:
-        if self._recovery_attempts == 0:
-            self._attempts_from = (float(pose[0]), float(pose[1]))
+    def _count_attempt(self) -> None:
         self._recovery_attempts += 1
         self.recoveries += 1
 
@@ -658,7 +651,7 @@ class Navigator:
         self.route.give_up((np.array(stretch)[:, None, :] + disc[None]).reshape(-1, 2))
         self.refusals += 1
         self._refused_at_m = self.travel_m
-        self._recovery_attempts, self._attempts_from = 0, None
+        self._recovery_attempts = 0
         return True
 
     def _start_spin(self, pose) -> bool:
@@ -704,7 +697,7 @@ class Navigator:
             if not (self._next_facing_leg(pose, "forward") or self._next_facing_leg(pose, "reverse")):
                 return False
             self._k_turn = True
-            self._count_attempt(pose)  # a K-turn moves the car: one of the bounded attempts
+            self._count_attempt()  # a K-turn moves the car: one of the bounded attempts
             return True
         if not self._sweep_clear(pose, "forward", r.look_m / 0.2):  # as the leg checks it (_recover)
             return False
