@@ -108,9 +108,10 @@ class RouteMap:
         self._mark(self.occupied, points)
         if self.config.behind_m > 0.0 and len(points):
             dx, dy = points[:, 0] - float(lidar_xy[0]), points[:, 1] - float(lidar_xy[1])
-            ux, uy = dx / np.maximum(np.hypot(dx, dy), 1e-9), dy / np.maximum(np.hypot(dx, dy), 1e-9)
-            for depth in np.arange(0.5 * self.cell_m, self.config.behind_m + 1e-9, 0.5 * self.cell_m):
-                self._mark(self.behind, np.stack([points[:, 0] + depth * ux, points[:, 1] + depth * uy], axis=1))
+            norm = np.maximum(np.hypot(dx, dy), 1e-9)
+            depths = np.arange(0.5 * self.cell_m, self.config.behind_m + 1e-9, 0.5 * self.cell_m)[:, None]
+            self._mark(self.behind, np.stack([(points[:, 0] + depths * (dx / norm)).ravel(),
+                                              (points[:, 1] + depths * (dy / norm)).ravel()], axis=1))
 
     def give_up(self, points_world: np.ndarray) -> None:
         """Mark the cells of `points_world` as a way given up, and search again at the next
