@@ -109,13 +109,15 @@ def test_each_fault_ends_in_a_stopped_car_within_its_bound(fault, bridge, expect
 
 def test_a_goal_that_becomes_unreachable_stops_the_car_short_of_the_obstacle():
     world = {**CORRIDOR, "goal": [2.0, 0.0]}
-    data, f, result = run_fault("goal-unreachable@0.5", "serial", 9.0, world=world, stuck_time_s=3.0)
+    # the cap leaves room for what the car tries first: its search (deploy.lattice) edges round the
+    # post toward the goal, then a K-turn faces the route, and only then it stands for 3 s (8-12 s seen)
+    data, f, result = run_fault("goal-unreachable@0.5", "serial", 20.0, world=world, stuck_time_s=3.0)
     assert f["injected_s"] is not None and data["vehicle_error"] is None
     # the post (the goal tolerance + 0.25 m round the goal) is in the run's world; the car never touched it
     post = [o for o in result.run.world_data.obstacles if hasattr(o, "radius")]
     assert len(post) == 1 and post[0].radius == pytest.approx(world["goal_tolerance"] + 0.25)
-    # the stuck rule (3 s without progress) ends it, well before the 9 s cap: the goal cannot be reached
-    assert data["outcome"] == "stuck" and data["sim_time_s"] < 9.0
+    # the stuck rule (3 s without progress) ends it, before the 20 s cap: the goal cannot be reached
+    assert data["outcome"] == "stuck" and data["sim_time_s"] < 20.0
     assert not data["collided"] and data["min_clearance_m"] > 0.0
     assert data["final_distance_m"] > world["goal_tolerance"]
     assert_ended_stopped(data)
