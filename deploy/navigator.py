@@ -102,6 +102,10 @@ class RecoveryConfig:
     # each arc and when a scan finds the rest no longer clear; 0: off
     search_progress_m: float = 1.2
     search_gain_m: float = 0.3
+    # and searches so too with the grid's paths free when the route's point `face_look_m` ahead is
+    # farther off its heading than this: the paths fan out forward, and the one taken toward a
+    # point behind drives away from it (clutter 9000: into a dead end the route had just left)
+    search_behind_rad: float = math.pi / 2.0
     # the diffdrive robot with nothing clear behind turns on the spot this far (rad) instead
     spin_rad: float = 0.8
 
@@ -439,7 +443,8 @@ class Navigator:
         the grid's paths again, or the recovery."""
         if self._search is not None and self.distance_m >= self._search_until_m:
             self._search = None  # followed to its end
-        if not new_scan or (self._search is None and self.plan.ok and not self.plan.safety_stop):
+        if not new_scan or (self._search is None and self.plan.ok and not self.plan.safety_stop
+                            and not self._route_behind(pose)):
             return self._search is not None
         if self._search is None or self.distance_m >= self._search_next_m or not self._rest_clear(pose):
             found = self._lattice_way(pose)
@@ -454,6 +459,11 @@ class Navigator:
                                                                   found.poses[:, 2] + pose[2]]))
             self._search_next_m = self.distance_m + length / len(found.steers)
         return True
+
+    def _route_behind(self, pose) -> bool:
+        """The route's point `face_look_m` ahead lies more than `search_behind_rad` off the heading."""
+        bearing = self._route_bearing(pose)
+        return bearing is not None and abs(bearing) > self.config.recovery.search_behind_rad
 
     def _rest_clear(self, pose) -> bool:
         """The way followed, from its pose nearest the car on, still keeps the body's clearance."""
