@@ -28,7 +28,9 @@ stopped; then it plans again. Blocked with the route's point off to one side (`f
 it first turns to face it: the diffdrive robot on the spot, the car by a K-turn. Before any of
 that, the diffdrive robot tracks the route's own way where its body keeps clear along it
 (`route_path_m`), and the car searches the arcs it can steer for a way along the route
-(deploy.lattice, `search_progress_m`). Pass the whole scan, not only the planner's field of view.
+(deploy.lattice, `search_progress_m`). With the route's point behind it (`search_behind_rad`), the
+car searches so even with paths free, and the diffdrive robot turns on the spot to face it.
+Pass the whole scan, not only the planner's field of view.
 """
 import copy
 import functools
@@ -103,8 +105,9 @@ class RecoveryConfig:
     search_progress_m: float = 1.2
     search_gain_m: float = 0.3
     # and searches so too with the grid's paths free when the route's point `face_look_m` ahead is
-    # farther off its heading than this: the paths fan out forward, and the one taken toward a
-    # point behind drives away from it (clutter 9000: into a dead end the route had just left)
+    # farther off its heading than this (the diffdrive robot turns on the spot to face it): the
+    # paths fan out forward, and the one taken toward a point behind drives away from it (clutter
+    # 9000: back into a dead end the route had just left)
     search_behind_rad: float = math.pi / 2.0
     # the diffdrive robot with nothing clear behind turns on the spot this far (rad) instead
     spin_rad: float = 0.8
@@ -387,6 +390,9 @@ class Navigator:
         if self._search_way(pose, scan_world is not None):
             speed = self.config.recovery.speed_mps * float(self._search.directions[0])
             return NavCommand(speed, float(self._search.steers[0]), None, replanned, self.plan, searching=True)
+        if (replanned and self.config.steering == "yaw_rate" and self._route_behind(pose)
+                and self._start_facing_route(pose)):
+            return self._recover(pose, replanned)  # the diffdrive robot turns on the spot to face it
         if not self.plan.ok or self.plan.safety_stop:
             if self._closest_inside < math.inf:  # inside the tolerance, and as close as it can get
                 return NavCommand(0.0, 0.0, "goal", replanned, self.plan)

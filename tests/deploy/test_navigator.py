@@ -605,3 +605,36 @@ def test_a_diffdrive_robot_with_nothing_clear_behind_turns_on_the_spot():
     car = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0), config=NO_K_TURN)
     cmd = car.update((0.0, 0.0, 0.0), DT, scan)
     assert cmd.stop_reason == "blocked" and not cmd.recovering and car.refusals == 1
+
+
+def test_with_the_route_behind_the_car_turns_round_by_its_arcs_and_the_robot_on_the_spot():
+    """The goal behind, nothing in the way (the ground all round seen, as by a 360 deg LiDAR): every path
+    of the grid is free but drives away from the route's point behind. The car searches its arcs
+    along the route and turns round by them, its first command already one of the search's; the
+    diffdrive robot turns on the spot to face it; with the rule off (`search_behind_rad` = pi) the
+    car takes the grid's path forward, away from the goal."""
+    goal, empty = (-3.0, 0.4), np.empty((0, 2))
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=goal)
+    r = nav.config.recovery
+    pose, steering = (0.0, 0.0, 0.0), 0.0
+    cmd = nav.update(pose, DT, empty)
+    assert nav.plan.ok and not nav.plan.safety_stop and cmd.searching and nav.searches == 1
+    for tick in range(3000):
+        steering += max(min(cmd.steer - steering, r.steer_rate_radps * DT), -r.steer_rate_radps * DT)
+        pose = step(pose, cmd.speed, steering)
+        cmd = nav.update(pose, DT, empty if tick % 5 == 4 else None)
+        if not cmd.searching:
+            break
+    ahead = to_child(np.array([goal]), pose)[0]
+    assert abs(math.atan2(ahead[1], ahead[0])) < r.search_behind_rad and nav.recoveries == 0
+    assert cmd.speed > 0.0 and nav.plan.ok  # then on by the grid's paths, toward the goal
+
+    robot = Navigator(Planner(None), PurePursuitTracker(), goal_world=goal,
+                      config=NavigatorConfig(steering="yaw_rate"))
+    cmd = robot.update((0.0, 0.0, 0.0), DT, empty)
+    assert robot.plan.ok and cmd.recovering and cmd.speed == 0.0 and cmd.steer > 0.0  # left: the goal's side
+
+    off = NavigatorConfig(recovery=RecoveryConfig(search_behind_rad=math.pi))
+    car = Navigator(Planner(None), PurePursuitTracker(), goal_world=goal, config=off)
+    cmd = car.update((0.0, 0.0, 0.0), DT, empty)
+    assert car.plan.ok and not cmd.searching and not cmd.recovering and cmd.speed > 0.0
