@@ -233,7 +233,8 @@ class NavCommand:
 
 # goal: reached; blocked: no free path; safety_stop: a point in the stop zone; scan_timeout: no scan
 # for scan_timeout_s (a silent LiDAR); no_scan_yet: nothing planned yet (before the first scan);
-# recovery_done: backed up, waiting for the next scan to plan from
+# recovery_done: backed up, or at the end of the way searched (deploy.lattice), waiting for the next
+# scan to plan from
 ROUTE_PATH_DT = 0.05  # s, the time step of the route path's prediction
 TURN_TRAVEL_M = 0.25  # travel counted per radian turned (about a body's half length)
 VIEW_STEP_M = 0.02  # the views kept are about this far apart in travel (the newest replaces a nearer one)
@@ -387,9 +388,11 @@ class Navigator:
             return self._recover(pose, replanned)
         if self.plan is None:
             return NavCommand(0.0, 0.0, "no_scan_yet")
-        if self._search_way(pose, scan_world is not None):
+        if self._search_way(pose, scan_world is not None, replanned):
             speed = self.config.recovery.speed_mps * float(self._search.directions[0])
             return NavCommand(speed, float(self._search.steers[0]), None, replanned, self.plan, searching=True)
+        if self.plan is None:  # the way searched ended: wait for the next scan's plan
+            return NavCommand(0.0, 0.0, "recovery_done", replanned)
         if (replanned and self.config.steering == "yaw_rate" and self._route_behind(pose)
                 and self._start_facing_route(pose)):
             return self._recover(pose, replanned)  # the diffdrive robot turns on the spot to face it
@@ -439,23 +442,28 @@ class Navigator:
             return None
         return to_parent(poses[:, :2], pose)
 
-    def _search_way(self, pose, new_scan: bool) -> bool:
+    def _search_way(self, pose, new_scan: bool, replanned: bool) -> bool:
         """The car with no path of the grid free, or a point in its stop zone: whether it drives a
         way along the route by the arcs it can steer (deploy.lattice). The way is searched at such
         a scan; if it gains `search_gain_m` along the route and the body keeps its clearance all
         along it and covers only seen ground, the car follows it to its end (the grid's plans wait),
         steering its first arc, and searching again where that arc ends or when a scan finds the
         rest of the way no longer clear; it stops following when a search finds no such way. Then
-        the grid's paths again, or the recovery."""
+        the grid's paths again, or the recovery, from a plan of the next scan: the grid's latest
+        plan was made where the way began (clutter 9007: tracked from where the way ended, its
+        path cut a box's corner)."""
         if self._search is not None and self.distance_m >= self._search_until_m:
-            self._search = None  # followed to its end
+            self._end_search(replanned)  # followed to its end
+            if self.plan is None:
+                return False
         if not new_scan or (self._search is None and self.plan.ok and not self.plan.safety_stop
                             and not self._route_behind(pose)):
             return self._search is not None
         if self._search is None or self.distance_m >= self._search_next_m or not self._rest_clear(pose):
             found = self._lattice_way(pose)
             if found is None:
-                self._search = None
+                if self._search is not None:
+                    self._end_search(replanned)
                 return False
             length = float(np.sum(np.hypot(*np.diff(found.poses[:, :2], axis=0).T)))
             if self._search is None:
@@ -465,6 +473,14 @@ class Navigator:
                                                                   found.poses[:, 2] + pose[2]]))
             self._search_next_m = self.distance_m + length / len(found.steers)
         return True
+
+    def _end_search(self, replanned: bool) -> None:
+        """Stop following the way searched; unless this tick's scan was just planned, drop the plan
+        (made at another pose) so that the next scan's plan decides."""
+        self._search = None
+        if not replanned:
+            self.plan = None
+            self.tracker.reset()
 
     def _route_behind(self, pose) -> bool:
         """The route's point `face_look_m` ahead lies more than `search_behind_rad` off the heading."""

@@ -627,7 +627,10 @@ def test_with_the_route_behind_the_car_turns_round_by_its_arcs_and_the_robot_on_
             break
     ahead = to_child(np.array([goal]), pose)[0]
     assert abs(math.atan2(ahead[1], ahead[0])) < r.search_behind_rad and nav.recoveries == 0
-    assert cmd.speed > 0.0 and nav.plan.ok  # then on by the grid's paths, toward the goal
+    # the way's end: the grid's plan of the next scan, not one made where the way began
+    assert nav.plan is None and cmd.speed == 0.0 and cmd.stop_reason == "recovery_done"
+    cmd = nav.update(pose, DT, empty)
+    assert cmd.replanned and nav.plan.ok and cmd.speed > 0.0 and not cmd.searching  # on toward the goal
 
     robot = Navigator(Planner(None), PurePursuitTracker(), goal_world=goal,
                       config=NavigatorConfig(steering="yaw_rate"))
