@@ -2,13 +2,14 @@
 
 Drives the JetRacer through worlds of the `clutter` generator in the twin (learned planner, shipped
 models) and times every `deploy.lattice.search` call the navigator makes, with the points and the
-route it had then (the navigator searches when the grid has no free path, at the end of each arc of
-the way it follows, and when a scan finds the rest of that way no longer clear). Prints the number of
+route it had then (the navigator searches when the grid has no free path or the route's point lies
+behind the car, at the end of each arc of the way it follows, and when a scan finds the rest of that
+way no longer clear). Prints the number of
 calls, how many found a way, p50/p99/max milliseconds, and the search's share of the navigator's
 work per simulated second; docs/benchmarks.md keeps the last figures ("## The car's search").
 
 Usage:
-  taskset -c 1 /work/venv/bin/python bench/lattice_latency.py --worlds 5 --seed 1000
+  taskset -c 1 python bench/lattice_latency.py --worlds 5 --seed 1000
 """
 import argparse
 import logging
