@@ -443,15 +443,15 @@ class Navigator:
         return to_parent(poses[:, :2], pose)
 
     def _search_way(self, pose, new_scan: bool, replanned: bool) -> bool:
-        """The car with no path of the grid free, or a point in its stop zone: whether it drives a
-        way along the route by the arcs it can steer (deploy.lattice). The way is searched at such
-        a scan; if it gains `search_gain_m` along the route and the body keeps its clearance all
-        along it and covers only seen ground, the car follows it to its end (the grid's plans wait),
-        steering its first arc, and searching again where that arc ends or when a scan finds the
-        rest of the way no longer clear; it stops following when a search finds no such way. Then
-        the grid's paths again, or the recovery, from a plan of the next scan: the grid's latest
-        plan was made where the way began (clutter 9007: tracked from where the way ended, its
-        path cut a box's corner)."""
+        """The car with no path of the grid free, a point in its stop zone, or the route's point
+        behind it (`_route_behind`): whether it drives a way along the route by the arcs it can
+        steer (deploy.lattice). The way is searched at such a scan; if it gains `search_gain_m`
+        along the route and the body keeps its clearance all along it and covers only seen ground,
+        the car follows it to its end (the grid's plans wait), steering its first arc, and
+        searching again where that arc ends or when a scan finds the rest of the way no longer
+        clear; it stops following when a search finds no such way. Then the grid's paths again, or
+        the recovery, from a plan of the next scan: the grid's latest plan was made where the way
+        began (clutter 9007: tracked from where the way ended, its path cut a box's corner)."""
         if self._search is not None and self.distance_m >= self._search_until_m:
             self._end_search(replanned)  # followed to its end
             if self.plan is None:
