@@ -135,10 +135,12 @@ def test_world_with_no_way_through_ends_stuck_never_in_collision():
              Box((4.1, 0.0), (0.1, 2.1))]
     world = world_from_dict({"name": "sealed", "start": [0, 0, 0], "goal": [3.0, 0.0], "goal_tolerance": 0.3,
                              "time_limit": 120.0, "obstacles": [w.to_dict() for w in walls]})
-    r = run_closed_loop(world, "exact", config=ClosedLoopConfig(stuck_time_s=5.0))
+    r = run_closed_loop(world, "exact")
     # no way in: the planner finds no free path (blocked), the car never touches a wall, drives round
-    # the box looking for a way (new ground is progress), and once it is back on ground it covered the
-    # stuck rule (5 s without progress) ends the run long before the 120 s limit
+    # the box looking for a way (new ground is progress; where the route turns back to the side still
+    # unseen, the car turns round by its arcs over ground it covered, 6-7 s here), and once it is back on
+    # ground it covered the stuck rule (the default 10 s without progress) ends the run before the
+    # 120 s limit
     assert r.outcome == "stuck" and not r.collided and r.blocked > 0 and r.sim_time_s < 120.0
     assert r.min_clearance_m > 0.0
     xy = r.trajectory[:, 1:3]
