@@ -336,7 +336,7 @@ class Navigator:
         self.replans += 1
         self.plan = plan
         self.path_world = to_parent(plan.path, frame)
-        self._path_length = float(np.sum(np.hypot(*np.diff(self.path_world, axis=0).T)))
+        self._path_length = _polyline_length(self.path_world)
         self._driven = 0.0
         self.tracker.reset()
         return plan
@@ -465,7 +465,7 @@ class Navigator:
                 if self._search is not None:
                     self._end_search(replanned)
                 return False
-            length = float(np.sum(np.hypot(*np.diff(found.poses[:, :2], axis=0).T)))
+            length = _polyline_length(found.poses[:, :2])
             if self._search is None:
                 self._search_until_m = self.distance_m + length
                 self.searches += 1
@@ -480,7 +480,6 @@ class Navigator:
         self._search = None
         if not replanned:
             self.plan = None
-            self.tracker.reset()
 
     def _route_behind(self, pose) -> bool:
         """The route's point `face_look_m` ahead lies more than `search_behind_rad` off the heading."""
@@ -492,7 +491,7 @@ class Navigator:
         poses = self._search.poses
         k = int(np.argmin(np.hypot(poses[:, 0] - pose[0], poses[:, 1] - pose[1])))
         rest = np.column_stack([to_child(poses[k:, :2], pose), poses[k:, 2] - pose[2]])
-        travel = float(np.sum(np.hypot(*np.diff(poses[k:, :2], axis=0).T))) + math.dist(poses[k, :2], pose[:2])
+        travel = _polyline_length(poses[k:, :2]) + math.dist(poses[k, :2], pose[:2])
         return self._poses_clear(pose, rest, travel)
 
     def _lattice_way(self, pose) -> Optional[LatticePath]:
@@ -513,7 +512,7 @@ class Navigator:
                                last.steer, -1.0 if last.speed < 0 else 1.0)
         if found is None or found.progress_m < r.search_gain_m:
             return None
-        length = float(np.sum(np.hypot(*np.diff(found.poses[:, :2], axis=0).T)))
+        length = _polyline_length(found.poses[:, :2])
         return found if self._poses_clear(pose, found.poses, length) else None
 
     # -- recovery ------------------------------------------------------------------------------
@@ -813,6 +812,11 @@ class Navigator:
         self.plan = None  # replan at the next scan
         self.tracker.reset()
         return NavCommand(0.0, 0.0, "recovery_done", replanned)
+
+
+def _polyline_length(xy: np.ndarray) -> float:
+    """The length of a polyline [K, 2] (0 for one point)."""
+    return float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
 
 
 @functools.lru_cache(maxsize=8)
