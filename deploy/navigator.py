@@ -104,6 +104,11 @@ class RecoveryConfig:
     # each arc and when a scan finds the rest no longer clear; 0: off
     search_progress_m: float = 1.2
     search_gain_m: float = 0.3
+    # the way searched is driven at this speed, slowing at `search_brake_mps2` to stop where it ends
+    # or changes direction (at 0.25 m/s the JetRacer coasts 3 cm past a stop commanded at the end:
+    # clutter 5007, 1.4 cm from a wall)
+    search_speed_mps: float = 0.25
+    search_brake_mps2: float = 0.5
     # and searches so too with the grid's paths free when the route's point `face_look_m` ahead is
     # farther off its heading than this (the diffdrive robot turns on the spot to face it): the
     # paths fan out forward, and the one taken toward a point behind drives away from it (clutter
@@ -111,6 +116,11 @@ class RecoveryConfig:
     search_behind_rad: float = math.pi / 2.0
     # the diffdrive robot with nothing clear behind turns on the spot this far (rad) instead
     spin_rad: float = 0.8
+
+    def __post_init__(self):
+        if not (self.speed_mps > 0.0 and self.search_speed_mps > 0.0 and self.search_brake_mps2 > 0.0):
+            raise ValueError("recovery speed_mps, search_speed_mps and search_brake_mps2 must be > 0, got "
+                             f"{self.speed_mps!r}, {self.search_speed_mps!r}, {self.search_brake_mps2!r}")
 
 
 @dataclass(frozen=True)
@@ -238,6 +248,7 @@ class NavCommand:
 ROUTE_PATH_DT = 0.05  # s, the time step of the route path's prediction
 TURN_TRAVEL_M = 0.25  # travel counted per radian turned (about a body's half length)
 VIEW_STEP_M = 0.02  # the views kept are about this far apart in travel (the newest replaces a nearer one)
+MIN_SEARCH_SPEED_MPS = 0.05  # slowing for the end of a way searched: no slower than this (it must get there)
 ROUTE_SIDE_M = 0.1  # the route's point this far to one side (of 1.5 m ahead) picks the recovery's side
 ARRIVE_HYSTERESIS_M = 0.01  # growth of the distance to the goal that marks the closest approach
 STOP_REASONS = ("goal", "blocked", "safety_stop", "scan_timeout", "no_scan_yet", "recovery_done")
@@ -389,7 +400,7 @@ class Navigator:
         if self.plan is None:
             return NavCommand(0.0, 0.0, "no_scan_yet")
         if self._search_way(pose, scan_world is not None, replanned):
-            speed = self.config.recovery.speed_mps * float(self._search.directions[0])
+            speed = self._search_speed() * float(self._search.directions[0])
             return NavCommand(speed, float(self._search.steers[0]), None, replanned, self.plan, searching=True)
         if self.plan is None:  # the way searched ended: wait for the next scan's plan
             return NavCommand(0.0, 0.0, "recovery_done", replanned)
@@ -474,6 +485,18 @@ class Navigator:
             self._search_next_m = self.distance_m + length / len(found.steers)
         return True
 
+    def _search_speed(self) -> float:
+        """The speed (m/s, >= 0) on the way followed: `search_speed_mps`, less where that would not
+        stop at `search_brake_mps2` by the way's end or its next change of direction."""
+        way, r = self._search, self.config.recovery
+        arcs = 1
+        while arcs < len(way.directions) and way.directions[arcs] == way.directions[0]:
+            arcs += 1
+        arc_m = _polyline_length(way.poses[:, :2]) / len(way.steers)
+        left = min(self._search_next_m - self.distance_m + (arcs - 1) * arc_m, self._search_until_m - self.distance_m)
+        return float(np.clip(math.sqrt(2.0 * r.search_brake_mps2 * max(left, 0.0)), MIN_SEARCH_SPEED_MPS,
+                             r.search_speed_mps))
+
     def _end_search(self, replanned: bool) -> None:
         """Stop following the way searched; unless this tick's scan was just planned, drop the plan
         (made at another pose) so that the next scan's plan decides."""
@@ -503,7 +526,7 @@ class Navigator:
             return None
         config = LatticeConfig(r.wheelbase_m, r.forward_steer_rad, r.rear_x_m, r.front_x_m, r.half_width_m,
                                progress_m=r.search_progress_m, steer_rate_radps=r.steer_rate_radps,
-                               speed_mps=r.speed_mps)
+                               speed_mps=r.search_speed_mps)
         ahead = np.arange(0.0, r.search_progress_m + 0.6 + 1e-9, 0.1)
         way = to_child(np.array([self.route.along(pose, d) for d in ahead]), pose)
         reach = ahead[-1] + config.step_m + 0.5

@@ -1,10 +1,11 @@
 """The navigator against a kinematic bicycle model integrated here: replanning rule, stops, frames."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from deploy.navigator import Navigator, NavigatorConfig, RecoveryConfig
+from deploy.navigator import MIN_SEARCH_SPEED_MPS, Navigator, NavigatorConfig, RecoveryConfig
 from deploy.planner import Planner
 from deploy.route import RouteConfig
 from deploy.tracker import PurePursuitTracker
@@ -270,7 +271,7 @@ def test_a_blocked_car_drives_the_way_its_arcs_find_along_the_route_never_into_a
     pose, steering = (0.0, 0.0, 0.0), 0.0
     cmd = nav.update(pose, DT, wall)
     assert not cmd.plan.ok and not cmd.recovering and cmd.stop_reason is None
-    assert abs(cmd.speed) == r.speed_mps and cmd.searching and nav.searches == 1
+    assert 0.0 < abs(cmd.speed) <= r.search_speed_mps and cmd.searching and nav.searches == 1
     ahead = nav._search.poses[len(nav._search.poses) // 2]
     nav._scan_world = np.vstack([nav._scan_world, ahead[:2]])  # a point on the rest of the way
     assert not nav._rest_clear(pose)
@@ -641,3 +642,42 @@ def test_with_the_route_behind_the_car_turns_round_by_its_arcs_and_the_robot_on_
     car = Navigator(Planner(None), PurePursuitTracker(), goal_world=goal, config=off)
     cmd = car.update((0.0, 0.0, 0.0), DT, empty)
     assert car.plan.ok and not cmd.searching and not cmd.recovering and cmd.speed > 0.0
+
+
+def _back_and_round_by_arcs(config: RecoveryConfig):
+    """The car (braking and accelerating at the JetRacer's 1 m/s^2) 0.4 m from a wall across its way,
+    the goal behind it to the left: it searches its arcs, backs up and drives forward round. Its true
+    speed at each tick where a searched way's command stops or changes direction, and the fastest
+    it drove."""
+    wall = np.stack([np.full(81, 0.4), np.linspace(-1.0, 1.0, 81)], axis=1)  # world frame
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(-2.0, 2.0),
+                    config=NavigatorConfig(recovery=config))
+    pose, steering, speed = (0.0, 0.0, 0.0), 0.0, 0.0
+    cmd = nav.update(pose, DT, wall)
+    at_turns, fastest = [], 0.0
+    for tick in range(3000):
+        steering += max(min(cmd.steer - steering, config.steer_rate_radps * DT), -config.steer_rate_radps * DT)
+        speed += max(min(cmd.speed - speed, 1.0 * DT), -1.0 * DT)
+        pose = step(pose, speed, steering)
+        fastest = max(fastest, abs(speed))
+        last = cmd
+        cmd = nav.update(pose, DT, to_child(wall, pose) if tick % 5 == 4 else None)
+        if last.searching and cmd.speed * last.speed <= 0.0:
+            at_turns.append(abs(speed))
+        if not cmd.searching and not last.searching:
+            break
+    return at_turns, fastest
+
+
+def test_the_car_slows_to_stop_where_its_searched_way_ends_or_turns_back():
+    """On a way searched the car drives at `search_speed_mps` and slows at `search_brake_mps2` for
+    each change of direction and for the way's end, so that it is nearly stopped there (a car that
+    braked only there would coast 3 cm on at 0.25 m/s and 1 m/s^2); without the slowing it is not."""
+    r = RecoveryConfig()
+    at_turns, fastest = _back_and_round_by_arcs(r)
+    assert len(at_turns) >= 2 and fastest == pytest.approx(r.search_speed_mps, abs=1e-6)
+    assert max(at_turns) <= MIN_SEARCH_SPEED_MPS + 1.0 * DT + 1e-9
+    at_turns, _ = _back_and_round_by_arcs(replace(r, search_brake_mps2=1e6))  # no slowing
+    assert max(at_turns) > 0.8 * r.search_speed_mps
+    with pytest.raises(ValueError, match="search_brake_mps2"):
+        RecoveryConfig(search_brake_mps2=0.0)
