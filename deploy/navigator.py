@@ -289,6 +289,7 @@ class Navigator:
         self._search: Optional[LatticePath] = None  # the car's way by its arcs (_search_way), poses in the world
         self._search_next_m = 0.0  # the distance at which its first arc ends: search again
         self._search_until_m = 0.0  # the distance at which the way first searched ends: its end
+        self._search_arc_m = 0.0  # the length of one arc of the way followed
         self._k_turn = False  # the car's recovery is a K-turn toward the route (_start_facing_route)
         self._facing_legs = 0  # and may start this many more legs
         self.recoveries = 0
@@ -482,7 +483,8 @@ class Navigator:
                 self.searches += 1
             self._search = found._replace(poses=np.column_stack([to_parent(found.poses[:, :2], pose),
                                                                   found.poses[:, 2] + pose[2]]))
-            self._search_next_m = self.distance_m + length / len(found.steers)
+            self._search_arc_m = length / len(found.steers)
+            self._search_next_m = self.distance_m + self._search_arc_m
         return True
 
     def _search_speed(self) -> float:
@@ -492,8 +494,8 @@ class Navigator:
         arcs = 1
         while arcs < len(way.directions) and way.directions[arcs] == way.directions[0]:
             arcs += 1
-        arc_m = _polyline_length(way.poses[:, :2]) / len(way.steers)
-        left = min(self._search_next_m - self.distance_m + (arcs - 1) * arc_m, self._search_until_m - self.distance_m)
+        left = min(self._search_next_m - self.distance_m + (arcs - 1) * self._search_arc_m,
+                   self._search_until_m - self.distance_m)
         return float(np.clip(math.sqrt(2.0 * r.search_brake_mps2 * max(left, 0.0)), MIN_SEARCH_SPEED_MPS,
                              r.search_speed_mps))
 
