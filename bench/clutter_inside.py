@@ -45,6 +45,8 @@ def main(argv=None) -> int:
     ap.add_argument("--worlds", type=int, default=20, help="worlds per set, seeds from each --seeds on")
     ap.add_argument("--results", type=Path, help="a sweep's output folder: count its outcomes on each side")
     args = ap.parse_args(argv)
+    if args.results is not None and not args.results.is_dir():
+        ap.error(f"--results {args.results}: no such folder")
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     runs = outcomes(args.results) if args.results else {}
     inside, outside = [], []
