@@ -85,6 +85,12 @@ class RecoveryConfig:
     refuse_to_m: float = 1.5
     refuse_radius_m: float = 0.3  # marked round each point of the stretch: wider than the way's cheap lane
     refuse_travel_m: float = 0.1  # a way is given up again only after moving (or turning) this much
+    # the car that stays within `stall_radius_m` of one place for `stall_s` gives up the way too: it
+    # goes to and fro, ways searched and paths of the grid each gaining a little and losing it again
+    # (clutter 3014, 5003, 9015: 60-170 s so). Not the diffdrive robot, whose turns on the spot are
+    # part of its way (BARN, Jackal: 49 -> 45 of 50 with the rule); 0: off
+    stall_s: float = 6.0
+    stall_radius_m: float = 0.4
     # blocked with the route's point farther than this off its heading (about one 20 deg sector of
     # the grid each side: the paths reach there), the vehicle first turns to face it: the diffdrive
     # robot on the spot, the car by a K-turn (legs at full lock, forward toward the point and back
@@ -297,6 +303,8 @@ class Navigator:
         self.refusals = 0  # ways given up (_refuse_way)
         self._refused_at_m = -math.inf  # travel_m at the latest
         self._last_recovery_pose: Optional[Tuple[float, float, float]] = None
+        self._stall_xy: Optional[Tuple[float, float]] = None  # where the vehicle has stayed near since `_stall_t`
+        self._stall_t = 0.0
         self._closest_inside = math.inf  # the least distance to the goal since entering the tolerance
         self.route: Optional[RouteMap] = None  # made at the first pose (deploy.route)
         self.target: Optional[np.ndarray] = None  # where the latest plan aimed (odometry frame)
@@ -376,7 +384,10 @@ class Navigator:
         replanned = False
         self._since_scan = 0.0 if scan_points_body is not None else self._since_scan + dt
         if self._since_scan > self.config.scan_timeout_s:
+            self._stall_xy = None  # standing for want of a scan is no stall of the way
             return NavCommand(0.0, 0.0, "scan_timeout", False, self.plan)
+        if self._stalled(xy) and self._refuse_way(pose) and self._search is not None:
+            self._end_search(False)  # the way searched leads into what was given up
         at = pose if scan_pose is None else scan_pose
         scan_world = None
         if scan_points_body is not None:
@@ -708,6 +719,20 @@ class Navigator:
         self.refusals += 1
         self._refused_at_m = self.travel_m
         self._recovery_attempts = 0
+        return True
+
+    def _stalled(self, xy) -> bool:
+        """The car has stayed within `stall_radius_m` of one place for `stall_s` (that place is
+        where it was when it last got farther from it); the clock then starts again."""
+        r = self.config.recovery
+        if r.stall_s <= 0.0 or self.config.steering != "ackermann":
+            return False
+        if self._stall_xy is None or math.dist(xy, self._stall_xy) > r.stall_radius_m:
+            self._stall_xy, self._stall_t = xy, self._clock
+            return False
+        if self._clock - self._stall_t < r.stall_s:
+            return False
+        self._stall_t = self._clock
         return True
 
     def _start_spin(self, pose) -> bool:

@@ -40,7 +40,10 @@ class RouteConfig:
     max_range_m: float = 6.0  # scan points farther from the LiDAR are not mapped
     clearance_m: float = 0.14  # the vehicle's half width plus a margin (deploy.stack sets it per vehicle)
     soft_m: float = 0.3
-    blocked_cost: float = 25.0
+    # a lane this near an obstacle is narrower than the vehicle with its margins: at 25 the route
+    # went through 0.25 m gaps between boxes that the JetRacer (0.17 m wide, 3 cm kept each side)
+    # could not pass, rather than round the arena's wall (clutter 9016: 45 s to and fro there)
+    blocked_cost: float = 300.0
     soft_cost: float = 3.0
     given_up_cost: float = 100.0  # a cell of a way the navigator gave up (`give_up`): costly, never forbidden
     # the cells up to this far behind each point, seen from the LiDAR, cost `behind_cost` (never

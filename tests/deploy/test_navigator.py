@@ -377,6 +377,46 @@ def test_a_way_given_up_is_marked_on_the_route_map_and_the_route_goes_round_it()
     assert not nav.route.given_up[goal_cell]
 
 
+def _to_and_fro(nav, seconds, amplitude_m, start_t=0.0, scans=True):
+    """Poses going to and fro along the x axis (`amplitude_m` each side, one cycle in 2 s), a free
+    scan with each when `scans`; the refusals after each tick."""
+    refusals = []
+    for k in range(round(seconds / DT)):
+        t = start_t + (k + 1) * DT
+        nav.update((amplitude_m * math.sin(math.pi * t), 0.0, 0.0), DT, np.empty((0, 2)) if scans else None)
+        refusals.append(nav.refusals)
+    return refusals
+
+
+def test_a_vehicle_that_stays_near_one_place_gives_up_the_way_ahead():
+    """Going to and fro within `stall_radius_m` of one place for `stall_s`: the route's stretch
+    ahead is given up, as after `max_attempts` recoveries, and the clock starts again; so not when
+    the vehicle keeps leaving the place, when it stands for want of a scan, or when the rule is off."""
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 0.0))
+    r = nav.config.recovery
+    before = _to_and_fro(nav, r.stall_s - 0.1, 0.3)
+    assert before[-1] == 0
+    pose = (0.3 * math.sin(math.pi * (len(before) * DT)), 0.0, 0.0)
+    stretch = np.array([nav.route.along(pose, d) for d in (r.refuse_from_m, 1.0, r.refuse_to_m)])
+    after = _to_and_fro(nav, r.stall_s + 0.5, 0.3, start_t=len(before) * DT)
+    refusals = before + after
+    first = refusals.index(1)
+    assert first * DT == pytest.approx(r.stall_s, abs=2.5 * DT)
+    cells = nav.route._index(stretch)
+    assert nav.route.given_up[cells[:, 0], cells[:, 1]].all()  # the way ahead as it was then
+    assert refusals.index(2) - first == pytest.approx(r.stall_s / DT, abs=1)
+
+    wider = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 0.0))
+    assert _to_and_fro(wider, 2.0 * r.stall_s, 0.3 + r.stall_radius_m)[-1] == 0  # leaves the place each swing
+    off = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 0.0),
+                    config=NavigatorConfig(recovery=replace(r, stall_s=0.0)))
+    assert _to_and_fro(off, 2.0 * r.stall_s, 0.3)[-1] == 0
+    silent = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 0.0))
+    _to_and_fro(silent, 0.1, 0.3)
+    assert _to_and_fro(silent, 2.0 * r.stall_s, 0.3, start_t=0.1, scans=False)[-1] == 0  # scan timeout
+    assert _to_and_fro(silent, 0.5, 0.3, start_t=0.1 + 2.0 * r.stall_s)[-1] == 0  # the clock started again
+
+
 def test_recovery_for_yaw_rate_robot_and_disabled():
     from deploy.navigator import RecoveryConfig
 
