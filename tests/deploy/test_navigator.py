@@ -388,10 +388,11 @@ def _to_and_fro(nav, seconds, amplitude_m, start_t=0.0, scans=True):
     return refusals
 
 
-def test_a_vehicle_that_stays_near_one_place_gives_up_the_way_ahead():
+def test_a_car_that_stays_near_one_place_gives_up_the_way_ahead():
     """Going to and fro within `stall_radius_m` of one place for `stall_s`: the route's stretch
     ahead is given up, as after `max_attempts` recoveries, and the clock starts again; so not when
-    the vehicle keeps leaving the place, when it stands for want of a scan, or when the rule is off."""
+    the car keeps leaving the place, when it stands for want of a scan, when the rule is off, or for
+    the diffdrive robot (its turns on the spot are part of its way)."""
     nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 0.0))
     r = nav.config.recovery
     before = _to_and_fro(nav, r.stall_s - 0.1, 0.3)
@@ -411,6 +412,9 @@ def test_a_vehicle_that_stays_near_one_place_gives_up_the_way_ahead():
     off = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 0.0),
                     config=NavigatorConfig(recovery=replace(r, stall_s=0.0)))
     assert _to_and_fro(off, 2.0 * r.stall_s, 0.3)[-1] == 0
+    robot = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 0.0),
+                      config=NavigatorConfig(steering="yaw_rate"))
+    assert _to_and_fro(robot, 2.0 * r.stall_s, 0.3)[-1] == 0
     silent = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 0.0))
     _to_and_fro(silent, 0.1, 0.3)
     assert _to_and_fro(silent, 2.0 * r.stall_s, 0.3, start_t=0.1, scans=False)[-1] == 0  # scan timeout

@@ -1,5 +1,6 @@
 """The route over the map of what was seen (deploy.route) against scipy's Dijkstra and by hand."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -170,3 +171,25 @@ def test_the_cost_maps_dilation_is_every_cell_within_the_radius_of_a_marked_one(
     d2 = ((cells[:, None, :] - marked[None, :, :]) ** 2).sum(axis=-1)
     expected = (d2 <= radius * radius).any(axis=1).reshape(mask.shape)
     np.testing.assert_array_equal(dilate(mask, radius), expected)
+
+
+def test_a_gap_narrower_than_the_vehicles_lane_is_rounded_where_a_way_round_is_not_too_long():
+    """A wall across the way with a 0.25 m gap in it (the clutter generator's narrowest, which the
+    JetRacer with 3 cm kept each side passes only dead straight) and its ends 8 m off the line: the
+    route goes round a wall's end, some 13 m longer, at the default lane cost (300 per cell), and
+    through the gap at the old 25, where that detour costs more than the gap (its one costly cell
+    and the two behind the wall's points, 25 each)."""
+    def crossing(config):
+        m = RouteMap(config, (0.0, 0.0), (4.0, 0.0))
+        ys = np.arange(-8.0, 8.0 + 1e-9, 0.02)
+        wall = np.stack([np.full_like(ys, 2.0), ys], axis=1)
+        for y in (-7.0, -5.0, -3.0, -1.0, 0.0, 1.0, 3.0, 5.0, 7.0):
+            m.add(wall[np.abs(wall[:, 1]) >= 0.125], (1.0, y))
+        assert m.waypoint((0.0, 0.0), 0.0) is not None
+        np.testing.assert_allclose(m.route[-1], (4.0, 0.0), atol=m.cell_m)
+        at_wall = m.route[np.abs(m.route[:, 0] - 2.0) < 0.05]
+        return np.abs(at_wall[:, 1]).min()
+
+    config = RouteConfig(margin_m=10.0, max_expansions=10 ** 6, clearance_m=0.135)
+    assert crossing(config) > 8.0  # round an end
+    assert crossing(replace(config, blocked_cost=25.0)) < 0.1  # through the gap
