@@ -42,7 +42,8 @@ class RouteConfig:
     soft_m: float = 0.3
     # a lane this near an obstacle is narrower than the vehicle with its margins: at 25 the route
     # went through 0.25 m gaps between boxes that the JetRacer (0.17 m wide, 3 cm kept each side)
-    # could not pass, rather than round the arena's wall (clutter 9016: 45 s to and fro there)
+    # could not pass, rather than round the arena's side wall (clutter 9016: stuck before such a
+    # gap; now round the wall, reached); docs/planner.md, "Route"
     blocked_cost: float = 300.0
     soft_cost: float = 3.0
     given_up_cost: float = 100.0  # a cell of a way the navigator gave up (`give_up`): costly, never forbidden
