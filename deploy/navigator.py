@@ -86,9 +86,9 @@ class RecoveryConfig:
     refuse_radius_m: float = 0.3  # marked round each point of the stretch: wider than the way's cheap lane
     refuse_travel_m: float = 0.1  # a way is given up again only after moving (or turning) this much
     # the car that stays within `stall_radius_m` of one place for `stall_s` gives up the way too: it
-    # goes to and fro, ways searched and paths of the grid each gaining a little and losing it again
-    # (clutter 3014, 5003, 9015: 60-170 s so). Not the diffdrive robot, whose turns on the spot are
-    # part of its way (BARN, Jackal: 49 -> 45 of 50 with the rule); 0: off
+    # goes to and fro, ways searched and paths of the grid each gaining a little and losing it again,
+    # never blocked (every clutter failure of session 12 ended so). Not the diffdrive robot, whose
+    # turns on the spot are part of its way (BARN, Jackal: 49 -> 45 of 50 with the rule); 0: off
     stall_s: float = 6.0
     stall_radius_m: float = 0.4
     # blocked with the route's point farther than this off its heading (about one 20 deg sector of
@@ -127,6 +127,9 @@ class RecoveryConfig:
         if not (self.speed_mps > 0.0 and self.search_speed_mps > 0.0 and self.search_brake_mps2 > 0.0):
             raise ValueError("recovery speed_mps, search_speed_mps and search_brake_mps2 must be > 0, got "
                              f"{self.speed_mps!r}, {self.search_speed_mps!r}, {self.search_brake_mps2!r}")
+        if not (self.stall_s >= 0.0 and self.stall_radius_m > 0.0):
+            raise ValueError(f"recovery stall_s must be >= 0 and stall_radius_m > 0, got {self.stall_s!r}, "
+                             f"{self.stall_radius_m!r}")
 
 
 @dataclass(frozen=True)
@@ -303,7 +306,7 @@ class Navigator:
         self.refusals = 0  # ways given up (_refuse_way)
         self._refused_at_m = -math.inf  # travel_m at the latest
         self._last_recovery_pose: Optional[Tuple[float, float, float]] = None
-        self._stall_xy: Optional[Tuple[float, float]] = None  # where the vehicle has stayed near since `_stall_t`
+        self._stall_xy: Optional[Tuple[float, float]] = None  # where the car has stayed near since `_stall_t`
         self._stall_t = 0.0
         self._closest_inside = math.inf  # the least distance to the goal since entering the tolerance
         self.route: Optional[RouteMap] = None  # made at the first pose (deploy.route)
@@ -700,10 +703,10 @@ class Navigator:
     def _refuse_way(self, pose) -> bool:
         """Give up the route's way ahead when `max_attempts` recoveries found no free path into it,
         or no recovery can start (a gap the route passes at its costly edge that no path of the
-        grid fits through): its stretch `refuse_from_m`..`refuse_to_m` ahead is marked on the route
-        map as given up (`RouteMap.give_up`: costly, not forbidden), the next search goes round it
-        where another way is left, and the attempts start again. At most `max_refusals` times, and
-        not again before `refuse_travel_m` of travel."""
+        grid fits through), or the car stalls (`_stalled`): its stretch `refuse_from_m`..
+        `refuse_to_m` ahead is marked on the route map as given up (`RouteMap.give_up`: costly, not
+        forbidden), the next search goes round it where another way is left, and the attempts start
+        again. At most `max_refusals` times, and not again before `refuse_travel_m` of travel."""
         r = self.config.recovery
         if (self.route is None or self.route.route is None or self.refusals >= r.max_refusals
                 or self.travel_m - self._refused_at_m < r.refuse_travel_m):

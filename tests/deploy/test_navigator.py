@@ -419,6 +419,10 @@ def test_a_car_that_stays_near_one_place_gives_up_the_way_ahead():
     _to_and_fro(silent, 0.1, 0.3)
     assert _to_and_fro(silent, 2.0 * r.stall_s, 0.3, start_t=0.1, scans=False)[-1] == 0  # scan timeout
     assert _to_and_fro(silent, 0.5, 0.3, start_t=0.1 + 2.0 * r.stall_s)[-1] == 0  # the clock started again
+    with pytest.raises(ValueError, match="stall_radius_m"):
+        RecoveryConfig(stall_radius_m=0.0)
+    with pytest.raises(ValueError, match="stall_s"):
+        RecoveryConfig(stall_s=-1.0)
 
 
 def test_recovery_for_yaw_rate_robot_and_disabled():
