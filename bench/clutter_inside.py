@@ -6,7 +6,7 @@ world's bounds, and the side walls end at x = -1 and x = 15: a way round the out
 counts. This script closes the field's ends with two walls and checks again, for every world of
 the seeds asked for. With a sweep's output (`--results`, the folder of `twin sweep --out`, or a
 folder of several) it also counts the outcomes on each side: which failures had no way inside at
-the generator's own clearance. docs/benchmarks.md ("Our own generators, session 12") has the figures.
+the generator's own clearance. docs/benchmarks.md ("Our own generators", sessions 12 and 13) has the figures.
 
 Usage:
   python bench/clutter_inside.py --seeds 1000 3000 5000 7000 9000 --worlds 20 --results runs/clutter
