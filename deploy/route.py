@@ -54,8 +54,12 @@ class RouteConfig:
     lookahead_m: float = 1.5
     period_s: float = 0.5
     # bound on one search's work (cells taken from the queue); past it, the route to the cell
-    # nearest the goal so far (a search at the bound: 35-70 ms here, docs/benchmarks.md)
-    max_expansions: int = 6000
+    # nearest the goal so far. More than a map has cells (`max_cells` and its edge rows; its sides
+    # are at most 1.9:1), so the search always finishes: a route that must cross costly lane cells
+    # is proved cheapest only once every cell of a cheaper way round is expanded, most of the map.
+    # At 6,000 (session 13) the search stopped short in clutter 7015, and the car aimed at a cell
+    # 0.3 m off and went to and fro until the run was stuck
+    max_expansions: int = 62_000
     # search in a thread of its own, the route applied when it is done (the car: its drive loop must
     # not wait for a search); off in the twin, whose runs must be the same for a seed
     background: bool = False

@@ -193,3 +193,37 @@ def test_a_gap_narrower_than_the_vehicles_lane_is_rounded_where_a_way_round_is_n
     config = RouteConfig(margin_m=10.0, max_expansions=10 ** 6, clearance_m=0.135)
     assert crossing(config) > 8.0  # round an end
     assert crossing(replace(config, blocked_cost=25.0)) < 0.1  # through the gap
+
+
+def test_the_default_search_finishes_a_route_that_crosses_lane_cells_far_from_the_start():
+    """The goal inside a ring of points with one gap 0.25 m wide, narrower than the vehicle's lane:
+    the cheapest route crosses lane cells (300 each) only at its end, so A* first expands every
+    cheaper cell, most of the map's 26,000. With the default bound it still ends at the goal, as
+    cheap as scipy's Dijkstra; session 13's bound of 6,000 stopped short of the ring."""
+    start, goal = (0.0, 0.0), (10.0, 0.0)
+    half_gap = math.asin(0.125 / 0.6)
+    angles = np.linspace(-math.pi, math.pi, 400, endpoint=False)
+    angles = angles[np.abs(np.abs(angles) - math.pi) > half_gap]  # the gap faces the car
+    ring = np.asarray(goal) + 0.6 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+
+    def route_of(config):
+        m = RouteMap(config, start, goal)
+        m.add(ring, goal)  # seen from inside: the cells behind the points lie outside the ring
+        assert m.waypoint(start, 0.0) is not None
+        return m
+
+    m = route_of(RouteConfig(clearance_m=0.135))
+    np.testing.assert_allclose(m.route[-1], goal, atol=m.cell_m)
+    assert route_cost(m, m.route) == pytest.approx(dijkstra_cost(m, m.cell(start), m.cell(goal)), rel=1e-9)
+    short = route_of(RouteConfig(clearance_m=0.135, max_expansions=6000))
+    assert math.dist(short.route[-1], goal) > 0.6  # out of work before the ring
+
+
+@pytest.mark.parametrize("distance", [0.5, 7.0, 30.0, 120.0, 600.0])
+def test_the_default_bound_covers_every_cell_of_a_map(distance):
+    """`max_expansions` exceeds the cells of any map a RouteMap makes (at most `max_cells` and its
+    edge rows), along an axis and diagonally, so that the default search always finishes."""
+    config = RouteConfig()
+    for angle in (0.0, 0.4, math.pi / 4):
+        m = RouteMap(config, (0.0, 0.0), (distance * math.cos(angle), distance * math.sin(angle)))
+        assert m.shape[0] * m.shape[1] < config.max_expansions
