@@ -29,7 +29,8 @@ it first turns to face it: the diffdrive robot on the spot, the car by a K-turn.
 that, the diffdrive robot tracks the route's own way where its body keeps clear along it
 (`route_path_m`), and the car searches the arcs it can steer for a way along the route
 (deploy.lattice, `search_progress_m`). With the route's point behind it (`search_behind_rad`), the
-car searches so even with paths free, and the diffdrive robot turns on the spot to face it.
+car searches so even with paths free, and K-turns to face it where its arcs find no way; the
+diffdrive robot turns on the spot to face it.
 Pass the whole scan, not only the planner's field of view.
 """
 import copy
@@ -116,9 +117,10 @@ class RecoveryConfig:
     search_speed_mps: float = 0.25
     search_brake_mps2: float = 0.5
     # and searches so too with the grid's paths free when the route's point `face_look_m` ahead is
-    # farther off its heading than this (the diffdrive robot turns on the spot to face it): the
-    # paths fan out forward, and the one taken toward a point behind drives away from it (clutter
-    # 9000: back into a dead end the route had just left)
+    # farther off its heading than this, and K-turns to face it where the search finds no way (the
+    # diffdrive robot turns on the spot to face it): the paths fan out forward, and the one taken
+    # toward a point behind drives away from it (clutter 9000: back into a dead end the route had
+    # just left)
     search_behind_rad: float = math.pi / 2.0
     # the diffdrive robot with nothing clear behind turns on the spot this far (rad) instead
     spin_rad: float = 0.8
@@ -419,9 +421,13 @@ class Navigator:
             return NavCommand(speed, float(self._search.steers[0]), None, replanned, self.plan, searching=True)
         if self.plan is None:  # the way searched ended: wait for the next scan's plan
             return NavCommand(0.0, 0.0, "recovery_done", replanned)
-        if (replanned and self.config.steering == "yaw_rate" and self._route_behind(pose)
+        if (replanned and self._closest_inside == math.inf and self._route_behind(pose)
                 and self._start_facing_route(pose)):
-            return self._recover(pose, replanned)  # the diffdrive robot turns on the spot to face it
+            # the diffdrive robot turns on the spot to face it; the car, whose arcs found no way to
+            # it, K-turns: the grid's paths fan out forward, away from it (clutter 3011: to and fro
+            # 0.1 m in a pocket, forward by the grid and back by the arcs, until the run was stuck).
+            # Not inside the goal's tolerance: there the vehicle closes in and stops (`_arrived`)
+            return self._recover(pose, replanned)
         if not self.plan.ok or self.plan.safety_stop:
             if self._closest_inside < math.inf:  # inside the tolerance, and as close as it can get
                 return NavCommand(0.0, 0.0, "goal", replanned, self.plan)
@@ -764,10 +770,11 @@ class Navigator:
         return math.atan2(ahead[1], ahead[0])
 
     def _start_facing_route(self, pose) -> bool:
-        """Blocked with the route's point `face_look_m` ahead more than `face_route_rad` off the
-        heading: turn to face it, then plan again. The paths fan out from the heading, so a gap off
-        to the side that no path reaches is straight ahead once the vehicle faces the way the route
-        goes into it (a corridor's sharp bend, a gap beside the car). The diffdrive robot turns on
+        """Blocked, or with the route behind (`_route_behind`) and no way by the car's arcs, and
+        the route's point `face_look_m` ahead more than `face_route_rad` off the heading: turn to
+        face it, then plan again. The paths fan out from the heading, so a gap off to the side that
+        no path reaches is straight ahead once the vehicle faces the way the route goes into it (a
+        corridor's sharp bend, a gap beside the car). The diffdrive robot turns on
         the spot; the car starts a K-turn (`_next_facing_leg`)."""
         r = self.config.recovery
         bearing = self._route_bearing(pose)

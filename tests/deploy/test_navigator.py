@@ -729,3 +729,28 @@ def test_the_car_slows_to_stop_where_its_searched_way_ends_or_turns_back():
     assert max(at_turns) > 0.8 * r.search_speed_mps
     with pytest.raises(ValueError, match="search_brake_mps2"):
         RecoveryConfig(search_brake_mps2=0.0)
+
+
+def test_with_the_route_behind_and_no_way_by_its_arcs_the_car_k_turns_to_face_it():
+    """The goal behind, nothing in the way, and the car's search along the route off (as when its
+    arcs find no way): every path of the grid is free but drives away from the route's point. The
+    car K-turns to face it at full lock, never forward by the grid's path, and plans again facing
+    it; the K-turn is one of the bounded attempts."""
+    goal, empty = (-3.0, 0.4), np.empty((0, 2))
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=goal,
+                    config=NavigatorConfig(recovery=RecoveryConfig(search_progress_m=0.0)))
+    r = nav.config.recovery
+    pose = (0.0, 0.0, 0.0)
+    cmd = nav.update(pose, DT, empty)
+    assert nav.plan.ok and cmd.recovering and nav._k_turn and not cmd.searching
+    assert nav.recoveries == 1 and nav._recovery_attempts == 1
+    ticks = 0
+    while cmd.recovering and ticks < 3000:
+        assert abs(cmd.steer) == pytest.approx(r.forward_steer_rad)
+        pose = step(pose, cmd.speed, cmd.steer)
+        cmd = nav.update(pose, DT, empty if ticks % 5 == 4 else None)
+        ticks += 1
+    assert cmd.stop_reason == "recovery_done"
+    assert abs(nav._route_bearing(pose)) <= r.face_route_rad + 0.02  # faces it, to within a tick's turn
+    cmd = nav.update(pose, DT, empty)
+    assert cmd.replanned and nav.plan.ok and cmd.speed > 0.0 and not cmd.recovering  # on toward the goal
