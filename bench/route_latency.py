@@ -6,8 +6,8 @@ line, with the shipped defaults (0.1 m cells, the vehicle's clearance, `max_expa
 includes building the cell costs, as the first search after the map changed does. A search
 runs every `RouteConfig.period_s` in the drive loop; the planning cycle itself is bench/plan_latency.py.
 Prints p50/p99/max milliseconds, how many searches found no route (a start on the line that falls
-inside a post) and how many met the expansion bound; docs/benchmarks.md keeps the last figures
-("## Route search").
+inside a post) and how many ended short of the goal (it walled in, or the expansion bound met);
+docs/benchmarks.md keeps the last figures ("## Route search").
 
 Usage:
   taskset -c 1 /work/venv/bin/python bench/route_latency.py --barn ../shared/barn
@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     # the whole map at once: every outline within range, wherever the search starts
     config = replace(navigator_config(VEHICLES[args.vehicle], (0.0, 0.0), 1.0).route, max_range_m=100.0)
-    times, capped, none = [], 0, 0
+    times, short, none = [], 0, 0
     for k in parse_worlds(args.worlds):
         world = barn_world(args.barn, k)
         start, goal = np.asarray(world.start[:2]), np.asarray(world.goal)
@@ -57,12 +57,13 @@ def main(argv=None) -> int:
             times.append(time.perf_counter() - t0)
             found = route.route
             none += int(found is None)  # a start on the line that falls inside a post
-            capped += int(found is not None and np.hypot(*(found[-1] - goal)) > route.cell_m)
+            short += int(found is not None and np.hypot(*(found[-1] - goal)) > route.cell_m)
     ms = np.array(times) * 1e3
     log.info("route search, %s clearance %.3f m, %d searches: p50 %.1f ms, p99 %.1f ms, max %.1f ms; "
-             "%d without a route (the start inside an obstacle), %d ended short of the goal (expansion bound %d)",
+             "%d without a route (the start inside an obstacle), %d ended short of the goal (walled in, or at the "
+             "expansion bound %d)",
              args.vehicle, config.clearance_m, len(ms), np.percentile(ms, 50), np.percentile(ms, 99), ms.max(), none,
-             capped, config.max_expansions)
+             short, config.max_expansions)
     return 0
 
 

@@ -195,8 +195,9 @@ class RouteMap:
     def _search(self, start: Tuple[int, int], goal: Tuple[int, int],
                 costs: Optional[List[float]] = None) -> Optional[np.ndarray]:
         """A* over the cells, 8-connected (no corner cutting past a marked cell), step cost = length x
-        the cost of the cell stepped onto, octile heuristic; None when the goal cannot be reached.
-        After `max_expansions` cells, the route to the cell nearest the goal among those expanded.
+        the cost of the cell stepped onto, octile heuristic. When the goal cannot be reached (walled
+        in), the route to the reachable cell nearest it, and None when that is the start's own;
+        after `max_expansions` cells, the route to the cell nearest the goal among those expanded.
         `costs`: the cell costs to search (default the map's; a new map replaces, never edits, them)."""
         costs = self._costs if costs is None else costs
         width = self.shape[1] + 2  # the padded map's row length; cells are numbered flat
@@ -246,7 +247,9 @@ class RouteMap:
                     di, dj = abs(di - gi), abs(dj - gj)
                     push(frontier, (ng + (di + diagonal * dj if di > dj else dj + diagonal * di), ng, nxt))
         else:
-            return None
+            if nearest == origin:
+                return None  # no cell nearer the goal can be reached
+            target = nearest  # the goal walled in: the way to the reachable cell nearest it
         cells = []
         node = target
         while node != -1:

@@ -19,8 +19,12 @@ def route_cost(m: RouteMap, route: np.ndarray) -> float:
 
 
 def dijkstra_cost(m: RouteMap, start, goal) -> float:
+    return float(dijkstra_costs(m, start).reshape(m.shape)[goal])
+
+
+def dijkstra_costs(m: RouteMap, start) -> np.ndarray:
     """The same graph for scipy: an edge onto every cell that is not marked, length x its cost, and
-    no diagonal edge past a marked cell."""
+    no diagonal edge past a marked cell; the cost from `start` to every cell, flat (inf: unreachable)."""
     costs = np.asarray(m._cell_costs()).reshape(m.shape[0] + 2, m.shape[1] + 2)[1:-1, 1:-1]
     nx, ny = m.shape
     rows, cols, weights = [], [], []
@@ -39,7 +43,7 @@ def dijkstra_cost(m: RouteMap, start, goal) -> float:
             weights.append(math.hypot(di, dj) * c[finite])
     graph = coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))),
                        shape=(nx * ny, nx * ny)).tocsr()
-    return float(dijkstra(graph, indices=start[0] * ny + start[1])[goal[0] * ny + goal[1]])
+    return dijkstra(graph, indices=start[0] * ny + start[1])
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -89,14 +93,27 @@ def test_the_cells_just_behind_a_point_along_its_beam_are_costly_never_forbidden
     assert walled.waypoint((0.0, 0.0), 0.0) is not None
 
 
-def test_a_car_beside_an_obstacle_still_gets_a_route_and_a_closed_ring_gets_none():
+def test_a_car_beside_an_obstacle_still_gets_a_route_and_a_walled_in_goal_its_nearest_reachable_cell():
     m = RouteMap(RouteConfig(), (0.0, 0.0), (3.0, 0.0))
     m.add(np.array([[0.0, 0.12]]), (0.0, 0.0))  # inside the car's clearance: costly, not forbidden
     assert m.waypoint((0.0, 0.0), 0.0) is not None
     ring = 0.5 * np.stack([np.cos(np.linspace(0, 2 * math.pi, 200)), np.sin(np.linspace(0, 2 * math.pi, 200))], 1)
-    closed = RouteMap(RouteConfig(max_expansions=10 ** 6), (0.0, 0.0), (3.0, 0.0))  # work to search it all
+    closed = RouteMap(RouteConfig(), (0.0, 0.0), (3.0, 0.0))
     closed.add(ring + (3.0, 0.0), (3.0, 0.0))  # the goal inside a closed wall
-    assert closed.waypoint((0.0, 0.0), 0.0) is None
+    assert closed.waypoint((0.0, 0.0), 0.0) is not None
+    # the route ends outside the wall at the cell nearest the goal among those scipy's Dijkstra
+    # reaches from the start
+    end = closed.route[-1]
+    centres = closed.origin + (np.argwhere(np.ones(closed.shape)) + 0.5) * closed.cell_m
+    reached = np.isfinite(dijkstra_costs(closed, closed.cell((0.0, 0.0))))
+    nearest = np.hypot(*(centres[reached] - (3.0, 0.0)).T).min()
+    assert math.dist(end, (3.0, 0.0)) == pytest.approx(nearest, abs=1e-9) and math.dist(end, (3.0, 0.0)) > 0.5
+    # walled in where it stands, with no cell nearer the goal: no route
+    boxed = RouteMap(RouteConfig(), (0.0, 0.0), (3.0, 0.0))
+    boxed.occupied[:] = True
+    boxed.occupied[boxed.cell((0.0, 0.0))] = False
+    boxed._costs = None
+    assert boxed.waypoint((0.0, 0.0), 0.0) is None
 
 
 def test_the_route_is_searched_again_once_its_period_is_over():
@@ -151,11 +168,13 @@ def test_a_wall_across_the_way_as_long_as_the_trip_is_rounded():
     route = m.route
     np.testing.assert_allclose(route[-1], (20.0, 0.0), atol=m.cell_m)
     assert np.abs(route[:, 1]).max() > 10.0
-    # with a fixed 4 m margin the wall closes the map from edge to edge: no route at all
-    narrow = RouteMap(RouteConfig(max_expansions=10 ** 6, margin_fraction=0.0), (0.0, 0.0), (20.0, 0.0))
+    # with a fixed 4 m margin the wall closes the map from edge to edge: no way round, and the route
+    # ends on the wall's near face, at the cell nearest the goal
+    narrow = RouteMap(RouteConfig(margin_fraction=0.0), (0.0, 0.0), (20.0, 0.0))
     for y in (-8.0, -4.0, 0.0, 4.0, 8.0):
         narrow.add(np.stack([np.full_like(ys, 8.0), ys], axis=1), (7.0, y))
-    assert narrow.waypoint((7.0, 0.0), 0.0) is None
+    assert narrow.waypoint((7.0, 0.0), 0.0) is not None
+    assert 7.5 < narrow.route[-1][0] < 8.0 and abs(narrow.route[-1][1]) < 0.2
 
 
 
