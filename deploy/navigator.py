@@ -774,8 +774,8 @@ class Navigator:
         the route's point `face_look_m` ahead more than `face_route_rad` off the heading: turn to
         face it, then plan again. The paths fan out from the heading, so a gap off to the side that
         no path reaches is straight ahead once the vehicle faces the way the route goes into it (a
-        corridor's sharp bend, a gap beside the car). The diffdrive robot turns on
-        the spot; the car starts a K-turn (`_next_facing_leg`)."""
+        corridor's sharp bend, a gap beside the car). The diffdrive robot turns on the spot; the car
+        starts a K-turn (`_next_facing_leg`)."""
         r = self.config.recovery
         bearing = self._route_bearing(pose)
         if bearing is None or abs(bearing) <= r.face_route_rad:
