@@ -259,6 +259,8 @@ class NavCommand:
 ROUTE_PATH_DT = 0.05  # s, the time step of the route path's prediction
 TURN_TRAVEL_M = 0.25  # travel counted per radian turned (about a body's half length)
 VIEW_STEP_M = 0.02  # the views kept are about this far apart in travel (the newest replaces a nearer one)
+DEPTH_TOL_M = 1e-6  # a point inside the clearance "comes no deeper" within this (rounding)
+FOOTPRINT_STEP_M, FOOTPRINT_STEP_RAD = 0.05, 0.1  # the body's poses kept are about this far apart
 MIN_SEARCH_SPEED_MPS = 0.05  # slowing for the end of a way searched: no slower than this (it must get there)
 ROUTE_SIDE_M = 0.1  # the route's point this far to one side (of 1.5 m ahead) picks the recovery's side
 ARRIVE_HYSTERESIS_M = 0.01  # growth of the distance to the goal that marks the closest approach
@@ -283,6 +285,7 @@ class Navigator:
         self.travel_m = 0.0  # distance driven plus TURN_TRAVEL_M per radian turned: what drift grows with
         self._last_yaw: Optional[float] = None
         self._views = np.zeros((0, 4))  # recent scans: travel, LiDAR x, y and heading (odometry frame)
+        self._footprints = np.zeros((0, 4))  # recent body poses: travel, x, y, heading (odometry frame)
         self._clock = 0.0
         self._path_length = 0.0
         self._driven = 0.0
@@ -382,6 +385,7 @@ class Navigator:
             self.distance_m += step
             self.travel_m += step + TURN_TRAVEL_M * abs(wrap_angle(float(pose[2]) - self._last_yaw))
         self._last_xy, self._last_yaw = xy, float(pose[2])
+        self._add_footprint(pose)
         if self.route is None and self.config.route.enabled:
             self.route = RouteMap(self.config.route, xy, self.goal)
         if self._arrived(self.distance_to_goal(pose)):
@@ -589,20 +593,26 @@ class Navigator:
 
     def _poses_clear(self, pose, poses: np.ndarray, travel: float) -> bool:
         """The body at every one of `poses` [K, 3] (in the body frame at `pose`, each within
-        `travel` of it) keeps its clearance from every obstacle point (scan and memory), and with a
-        blind sector covers only seen ground."""
+        `travel` of it) keeps its clearance from every obstacle point (scan and memory), brings
+        none that is inside it already deeper, and with a blind sector covers only seen ground."""
         r = self.config.recovery
         rear, front, half = r.rear_x_m - 0.03, r.front_x_m + 0.03, r.half_width_m
         # only points the body can reach: each pose lies within `travel` of this one (none for a
         # turn on the spot), and the body within its farthest corner of its pose
         reach = travel + math.hypot(max(abs(rear), abs(front)), half) + 0.01
         pts = within(self._obstacles_body(pose, reach), (0.0, 0.0), reach)
-        # every point in the body frame of every pose along the leg, [poses, points]
+        # every point in the body frame of every pose along the leg, [poses, points], and how deep
+        # inside the body with its clearance (>= 0: inside)
         c, sn = np.cos(poses[:, 2:3]), np.sin(poses[:, 2:3])
         dx, dy = pts[None, :, 0] - poses[:, :1], pts[None, :, 1] - poses[:, 1:2]
         u = dx * c + dy * sn
         v = -dx * sn + dy * c
-        if ((u >= rear) & (u <= front) & (np.abs(v) <= half)).any():
+        depth = np.minimum(np.minimum(u - rear, front - u), half - np.abs(v))
+        # a point already inside the clearance where the body stands must come no deeper; every
+        # other point must stay out. A noisy point just inside the side clearance otherwise forbade
+        # every move, the way out too (BARN, Jackal, 1 cm range noise: it stood so for 60 s)
+        now = np.minimum(np.minimum(pts[:, 0] - rear, front - pts[:, 0]), half - np.abs(pts[:, 1]))
+        if ((depth >= 0.0) & (depth > now[None] + DEPTH_TOL_M)).any():
             return False
         if self.config.view_fov_rad >= 2.0 * math.pi:
             return True
@@ -614,19 +624,34 @@ class Navigator:
         ground = ground[~((ground[:, 0] >= rear) & (ground[:, 0] <= front) & (np.abs(ground[:, 1]) <= half))]
         return bool(self._seen(to_parent(ground, pose)).all())
 
+    def _add_footprint(self, pose) -> None:
+        """Keep the body's pose when it has moved or turned a little since the last one kept, over
+        the last `seen_m` of travel (as the views)."""
+        prints = self._footprints[self._footprints[:, 0] >= self.travel_m - self.config.recovery.seen_m]
+        if len(prints) and (math.hypot(pose[0] - prints[-1, 1], pose[1] - prints[-1, 2]) < FOOTPRINT_STEP_M
+                            and abs(wrap_angle(float(pose[2]) - prints[-1, 3])) < FOOTPRINT_STEP_RAD):
+            self._footprints = prints
+            return
+        row = np.array([self.travel_m, float(pose[0]), float(pose[1]), float(pose[2])])
+        self._footprints = np.concatenate([prints, row[None]])
+
     def _seen(self, points_world: np.ndarray) -> np.ndarray:
         """Which points lay inside the LiDAR's field of view in a scan of the last `seen_m` of travel
-        (one the memory still holds every point of)."""
+        (one the memory still holds every point of), or under the body (with its side clearance) at
+        one of its poses over that travel. The body's own ground is known free: turning and backing
+        to and fro in a gap adds travel, and the scans that saw the ground behind it drop out of
+        the window while it stands there (BARN, Jackal, 1 cm range noise: it stood so for 60-80 s,
+        the way back clear of every point)."""
         since = max(self.travel_m - self.config.recovery.seen_m, self.memory.complete_since_m)
+        seen = self._under_footprints(points_world, since)
         views = self._views[self._views[:, 0] >= since]
         if len(views) == 0:
-            return np.zeros(len(points_world), dtype=bool)
+            return seen
         cos_half = math.cos(0.5 * self.config.view_fov_rad)
         views = views[::-1]  # newest first: the newest covers most of the ground, and older ones the rest
         cos_v, sin_v = np.cos(views[:, 3]), np.sin(views[:, 3])
         x, y = points_world[:, 0], points_world[:, 1]
-        seen = np.zeros(len(points_world), dtype=bool)
-        rest = np.arange(len(points_world))  # the points no view has covered yet
+        rest = np.flatnonzero(~seen)  # the points nothing has covered yet
         first, size = 0, 1
         while first < len(views) and len(rest):  # views in ever larger batches, [points, views] each
             v = slice(first, first + size)
@@ -636,6 +661,15 @@ class Navigator:
             rest = rest.compress(~inside)
             first, size = first + size, 4 * size
         return seen
+
+    def _under_footprints(self, points_world: np.ndarray, since: float) -> np.ndarray:
+        """[N] whether each point lies in the body rectangle at a footprint kept since `since`."""
+        r = self.config.recovery
+        prints = self._footprints[self._footprints[:, 0] >= since]
+        c, sn = np.cos(prints[:, 3])[None], np.sin(prints[:, 3])[None]
+        dx, dy = points_world[:, :1] - prints[None, :, 1], points_world[:, 1:2] - prints[None, :, 2]
+        u, v = dx * c + dy * sn, -dx * sn + dy * c
+        return ((u >= r.rear_x_m) & (u <= r.front_x_m) & (np.abs(v) <= r.half_width_m)).any(axis=1)
 
     def _leg_curvature(self, leg: str) -> float:
         """Signed path curvature (1/m, + turns left going forward) of a leg's arc for the car."""

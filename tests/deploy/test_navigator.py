@@ -556,7 +556,7 @@ def test_the_ground_a_recovery_leg_covers_counts_as_seen_only_inside_the_view_an
                     config=NavigatorConfig(view_fov_rad=math.pi / 2, recovery=RecoveryConfig(seen_m=1.0)))
     nav.update((0.0, 0.0, 0.0), DT, np.empty((0, 2)))
     bearings = np.radians([0.0, 44.0, -44.0, 46.0, -46.0, 180.0])
-    pts = np.stack([np.cos(bearings), np.sin(bearings)], axis=1)
+    pts = 2.0 * np.stack([np.cos(bearings), np.sin(bearings)], axis=1)  # beyond where the body goes
     np.testing.assert_array_equal(nav._seen(pts), [True, True, True, False, False, False])
     for _ in range(500):  # 10 s standing still, scans of nothing
         nav.update((0.0, 0.0, 0.0), DT, np.empty((0, 2)))
@@ -564,6 +564,49 @@ def test_the_ground_a_recovery_leg_covers_counts_as_seen_only_inside_the_view_an
     for i in range(1, 53):  # 1.04 m driven on without a scan
         nav.update((0.02 * i, 0.0, 0.0), DT, None)
     assert not nav._seen(pts).any()
+
+
+def test_the_ground_the_body_stood_on_counts_as_seen_over_the_same_travel():
+    """A 90 deg view that never looked at the ground the robot drove over: that ground is seen
+    where the body rectangle covered it (its side clearance included) and nowhere beside it, and
+    forgotten after more than `seen_m` of further travel, as a view is."""
+    from deploy.navigator import RecoveryConfig
+
+    r = RecoveryConfig(seen_m=1.0)
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0),
+                    config=NavigatorConfig(view_fov_rad=math.pi / 2, recovery=r))
+    for i in range(26):  # 0.5 m forward along +x, then one scan facing +y: the ground driven is behind
+        nav.update((0.02 * i, 0.0, 0.0), DT, None)
+    nav.update((0.5, 0.0, math.pi / 2), DT, np.empty((0, 2)))
+    driven = np.array([[0.2, 0.0], [0.2, r.half_width_m - 0.01], [0.0, -r.half_width_m + 0.01],
+                       [0.5 + r.rear_x_m + 0.01, 0.0]])
+    beside = np.array([[0.2, -r.half_width_m - 0.01], [0.0 + r.rear_x_m - 0.01, 0.0]])
+    assert nav._seen(driven).all() and not nav._seen(beside).any()
+    for i in range(1, 56):  # 1.1 m up +y without a scan
+        nav.update((0.5, 0.02 * i, math.pi / 2), DT, None)
+    assert not nav._seen(driven).any()
+
+
+def test_a_point_inside_the_clearance_forbids_moves_that_bring_it_deeper_only():
+    """A point 1 cm inside the side clearance (outside the body) where the robot stands: backing
+    straight away keeps it as deep and is clear, turning on the spot brings it deeper and is not;
+    the same point 1 cm outside the clearance lets both pass, and a point behind that the reverse
+    leg would reach blocks it either way."""
+    from deploy.navigator import RecoveryConfig
+
+    r = RecoveryConfig()
+    for lateral, reverse, spin in ((r.half_width_m - 0.01, True, False), (r.half_width_m + 0.05, True, True)):
+        nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0),
+                        config=NavigatorConfig(steering="yaw_rate", recovery=r))
+        nav.update((0.0, 0.0, 0.0), DT, np.array([[0.0, lateral]]))
+        nav._recovery_turn, nav._side = 0.0, 1.0
+        assert nav.rear_clear((0.0, 0.0, 0.0)) is reverse
+        assert nav._sweep_clear((0.0, 0.0, 0.0), "forward", 0.5) is spin
+    behind = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 0.0),
+                       config=NavigatorConfig(steering="yaw_rate", recovery=r))
+    behind.update((0.0, 0.0, 0.0), DT, np.array([[0.0, r.half_width_m - 0.01], [r.rear_x_m - 0.1, 0.0]]))
+    behind._recovery_turn = 0.0
+    assert not behind.rear_clear((0.0, 0.0, 0.0))
 
 
 def test_the_planner_aims_at_the_route_around_a_wall_not_at_the_goal_behind_it():
