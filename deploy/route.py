@@ -195,9 +195,9 @@ class RouteMap:
     def _search(self, start: Tuple[int, int], goal: Tuple[int, int],
                 costs: Optional[List[float]] = None) -> Optional[np.ndarray]:
         """A* over the cells, 8-connected (no corner cutting past a marked cell), step cost = length x
-        the cost of the cell stepped onto, octile heuristic. When the goal cannot be reached (walled
-        in), the route to the reachable cell nearest it, and None when that is the start's own;
-        after `max_expansions` cells, the route to the cell nearest the goal among those expanded.
+        the cost of the cell stepped onto, octile heuristic. When the goal is not reached (walled in,
+        or `max_expansions` cells expanded first), the route to the cell nearest it among those
+        expanded, and None when that is the start's own.
         `costs`: the cell costs to search (default the map's; a new map replaces, never edits, them)."""
         costs = self._costs if costs is None else costs
         width = self.shape[1] + 2  # the padded map's row length; cells are numbered flat
@@ -221,9 +221,11 @@ class RouteMap:
         push, pop = heapq.heappush, heapq.heappop
         expansions = 0
         inf = math.inf
+        reached = False
         while frontier:
             f, g, cur = pop(frontier)
             if cur == target:
+                reached = True
                 break
             if g > best[cur]:
                 continue
@@ -231,8 +233,7 @@ class RouteMap:
                 nearest, nearest_h = cur, f - g
             expansions += 1
             if expansions > self.config.max_expansions:
-                target = nearest  # out of work: the way to the cell nearest the goal
-                break
+                break  # out of work
             for offset, length, side_a, side_b in steps:
                 nxt = cur + offset
                 step = costs[nxt]
@@ -246,10 +247,10 @@ class RouteMap:
                     di, dj = divmod(nxt, width)  # h(nxt), inline: the search's hottest line
                     di, dj = abs(di - gi), abs(dj - gj)
                     push(frontier, (ng + (di + diagonal * dj if di > dj else dj + diagonal * di), ng, nxt))
-        else:
+        if not reached:
             if nearest == origin:
-                return None  # no cell nearer the goal can be reached
-            target = nearest  # the goal walled in: the way to the reachable cell nearest it
+                return None  # no cell nearer the goal found
+            target = nearest  # the way to the cell nearest the goal found
         cells = []
         node = target
         while node != -1:

@@ -139,6 +139,19 @@ def test_a_search_out_of_work_heads_for_the_cell_nearest_the_goal():
     np.testing.assert_allclose(full._search(full.cell((0.0, 0.0)), full.cell((4.0, 0.0)))[-1], (4.0, 0.0), atol=1e-9)
 
 
+@pytest.mark.parametrize("max_expansions", [3, 10 ** 6])
+def test_a_search_that_finds_no_cell_nearer_the_goal_than_the_start_gives_no_route(max_expansions):
+    """Only the start's cell and a line of cells leading away from the goal are free: whether the
+    search runs out of work or of cells, nothing nearer the goal than the start is found, and
+    there is no route (not the start's own one-cell route)."""
+    m = RouteMap(RouteConfig(max_expansions=max_expansions), (0.0, 0.0), (3.0, 0.0))
+    m.occupied[:] = True
+    i, j = m.cell((0.0, 0.0))
+    m.occupied[i, j - 10:j + 1] = False  # 1 m of cells west of the start, the goal east
+    m._costs = m._cell_costs()
+    assert m._search((i, j), m.cell((3.0, 0.0))) is None
+
+
 def test_a_background_search_gives_the_same_route_once_it_is_done():
     """On the car the search runs in a thread: the first call has no route yet (None: the planner
     aims at the goal), a call after the thread is done has the route the search in the loop finds."""
