@@ -607,11 +607,11 @@ class Navigator:
         dx, dy = pts[None, :, 0] - poses[:, :1], pts[None, :, 1] - poses[:, 1:2]
         u = dx * c + dy * sn
         v = -dx * sn + dy * c
-        depth = np.minimum(np.minimum(u - rear, front - u), half - np.abs(v))
+        depth = _depth_inside(u, v, rear, front, half)
         # a point already inside the clearance where the body stands must come no deeper; every
         # other point must stay out. A noisy point just inside the side clearance otherwise forbade
         # every move, the way out too (BARN, Jackal, 1 cm range noise: it stood so for 60 s)
-        now = np.minimum(np.minimum(pts[:, 0] - rear, front - pts[:, 0]), half - np.abs(pts[:, 1]))
+        now = _depth_inside(pts[:, 0], pts[:, 1], rear, front, half)
         if ((depth >= 0.0) & (depth > now[None] + DEPTH_TOL_M)).any():
             return False
         if self.config.view_fov_rad >= 2.0 * math.pi:
@@ -626,14 +626,17 @@ class Navigator:
 
     def _add_footprint(self, pose) -> None:
         """Keep the body's pose when it has moved or turned a little since the last one kept, over
-        the last `seen_m` of travel (as the views)."""
-        prints = self._footprints[self._footprints[:, 0] >= self.travel_m - self.config.recovery.seen_m]
-        if len(prints) and (math.hypot(pose[0] - prints[-1, 1], pose[1] - prints[-1, 2]) < FOOTPRINT_STEP_M
-                            and abs(wrap_angle(float(pose[2]) - prints[-1, 3])) < FOOTPRINT_STEP_RAD):
-            self._footprints = prints
+        the last `seen_m` of travel (as the views); only with a blind sector, where `_seen` asks."""
+        if self.config.view_fov_rad >= 2.0 * math.pi:
+            return
+        since = self.travel_m - self.config.recovery.seen_m
+        prints = self._footprints
+        if (len(prints) and prints[-1, 0] >= since
+                and math.hypot(pose[0] - prints[-1, 1], pose[1] - prints[-1, 2]) < FOOTPRINT_STEP_M
+                and abs(wrap_angle(float(pose[2]) - prints[-1, 3])) < FOOTPRINT_STEP_RAD):
             return
         row = np.array([self.travel_m, float(pose[0]), float(pose[1]), float(pose[2])])
-        self._footprints = np.concatenate([prints, row[None]])
+        self._footprints = np.concatenate([prints[prints[:, 0] >= since], row[None]])
 
     def _seen(self, points_world: np.ndarray) -> np.ndarray:
         """Which points lay inside the LiDAR's field of view in a scan of the last `seen_m` of travel
@@ -669,7 +672,7 @@ class Navigator:
         c, sn = np.cos(prints[:, 3])[None], np.sin(prints[:, 3])[None]
         dx, dy = points_world[:, :1] - prints[None, :, 1], points_world[:, 1:2] - prints[None, :, 2]
         u, v = dx * c + dy * sn, -dx * sn + dy * c
-        return ((u >= r.rear_x_m) & (u <= r.front_x_m) & (np.abs(v) <= r.half_width_m)).any(axis=1)
+        return (_depth_inside(u, v, r.rear_x_m, r.front_x_m, r.half_width_m) >= 0.0).any(axis=1)
 
     def _leg_curvature(self, leg: str) -> float:
         """Signed path curvature (1/m, + turns left going forward) of a leg's arc for the car."""
@@ -906,6 +909,12 @@ class Navigator:
         self.plan = None  # replan at the next scan
         self.tracker.reset()
         return NavCommand(0.0, 0.0, "recovery_done", replanned)
+
+
+def _depth_inside(u, v, rear: float, front: float, half: float):
+    """How far points (u, v) (body frame) lie inside the rectangle [rear, front] x [-half, half]:
+    the least distance to its sides, >= 0 inside (its edge included), < 0 outside."""
+    return np.minimum(np.minimum(u - rear, front - u), half - np.abs(v))
 
 
 def _polyline_length(xy: np.ndarray) -> float:
