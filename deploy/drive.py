@@ -1,7 +1,9 @@
 """The drive loop on the car: LiDAR scans and odometry in, motor commands out, through the Navigator.
 
 Every control tick (50 Hz) it takes the bridge's odometry and the newest whole scan, lets the
-Navigator (Algorithm 1, replanning every 10% of the path) decide, and sends the command. A scan
+Navigator (Algorithm 1, replanning every 10% of the path) decide, and sends the command. The
+navigator is given the time since the last tick, so its clock (the scan timeout, the memory's
+ages) keeps real time when a tick overruns; the loop then goes on from the late tick. A scan
 reaches the loop after it was completed, at a later tick, so the loop keeps the last 2 s of
 odometry samples and hands the navigator each new scan with the pose at the scan's own timestamp,
 interpolated between the two samples around it (`pose_at`), not the pose of the tick it arrived in.
@@ -144,7 +146,7 @@ def drive(bridge, scans, planner, tracker, goal_rel: Sequence[float], config: Dr
         nav = Navigator(planner, tracker, goal, nav_config)
         log.info("driving to %.2f, %.2f m (odometry frame %.2f, %.2f)", goal_rel[0], goal_rel[1], *goal)
         t0 = clock()
-        next_tick = t0
+        next_tick = last_tick = t0
         last_scan_time = None
         history = collections.deque(maxlen=max(2, int(math.ceil(config.odometry_history_s * config.control_hz))))
         scan_ages_s = []
@@ -155,13 +157,15 @@ def drive(bridge, scans, planner, tracker, goal_rel: Sequence[float], config: Dr
             if stop is not None and stop.is_set():
                 outcome = "stopped"
                 break
-            next_tick += dt
+            now = clock()
+            next_tick = max(next_tick + dt, now)  # after an overrun, one tick now, not a burst to catch up
             try:
                 bridge.check()
             except (BridgeDisconnectedError, BridgeTimeoutError) as exc:
                 if outages % int(config.control_hz) == 0:
                     log.warning("%s; the car is held stopped while the bridge retries", exc)
                 outages += 1
+                last_tick = now  # the navigator, not updated while the link is down, does not count that time
                 bridge.stop()
                 if runlog is not None:  # the stop, logged (and the log flushed) while the link is down
                     runlog.tick(pose, LINK_DOWN, nav,
@@ -190,7 +194,10 @@ def drive(bridge, scans, planner, tracker, goal_rel: Sequence[float], config: Dr
                     log.debug("scan at %.3f s outside the odometry kept (%.3f to %.3f s): placed at the %s sample",
                               scan.timestamp, history[0][0], history[-1][0],
                               "oldest" if scan.timestamp < history[0][0] else "newest")
-            cmd = nav.update(pose, dt, points, scan_pose)
+            # the time since the last tick, not the nominal period: a tick that overruns (a long
+            # search, a loaded CPU, a slow disk) must not slow the navigator's clock, its scan timeout
+            cmd = nav.update(pose, now - last_tick, points, scan_pose)
+            last_tick = now
             if runlog is not None:
                 runlog.tick(pose, cmd, nav, points, scan_pose, status={
                     "link_outage_ticks": outages, "bridge": dict(bridge.counters),

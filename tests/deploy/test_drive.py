@@ -3,6 +3,7 @@ driver against the emulated motor board (a kinematic car) and an emulated, backw
 RPLIDAR that sees one round obstacle computed analytically from the board's pose."""
 import math
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -143,3 +144,41 @@ def test_a_stop_event_ends_the_loop_and_stops_the_car(rig):
     timer.join()
     assert result.outcome == "stopped" and 1.0 <= result.time_s < 5.0
     assert_stopped(board)
+
+
+class SlowRunLog:
+    """A run log that takes three control periods per tick (a slow SD card), so the loop overruns."""
+
+    def __init__(self, seconds: float):
+        self.seconds = seconds
+
+    def watch(self, planner):
+        return planner
+
+    def tick(self, *args, **kwargs):
+        time.sleep(self.seconds)
+
+
+def test_a_loop_that_overruns_its_ticks_still_stops_within_the_scan_timeout_of_real_time(rig):
+    """The navigator's clock is the loop's: each tick passes the time since the last one, not the
+    nominal 20 ms, or a loop at 60 ms a tick would stretch the 0.5 s scan timeout to 1.5 s."""
+    world, board, bridge, scans = rig
+    frozen_at = []
+
+    def freeze_once_driving():  # the first plan may take seconds in a cold process
+        wait_until(lambda: world.travelled > 0.1, 30.0, "the car driving")
+        world.frozen = True
+        frozen_at.append(time.monotonic())
+
+    watcher = threading.Thread(target=freeze_once_driving)
+    watcher.start()
+    drive(bridge, scans, Planner(None), build_tracker("pid", JETRACER, 0.3), (5.0, 0.0),
+          DriveConfig(time_limit_s=4.0, lidar_offset_m=OFFSET), NavigatorConfig(planning_origin_m=OFFSET),
+          runlog=SlowRunLog(0.06))
+    watcher.join()
+    moving = [c.stamp for c in board.velocity_log if c.vx != 0.0]
+    assert moving and moving[0] < frozen_at[0]  # it drove before the LiDAR went silent
+    # the emulator's 0.3 s stall watchdog, the navigator's 0.5 s scan timeout, two ticks of 60 ms
+    # and the bridge's 20 ms period, with 0.3 s to spare; 1.8 s or more with the nominal period
+    # (0.5 s of the navigator's time in 25 ticks of 60 ms)
+    assert moving[-1] - frozen_at[0] < 0.3 + 0.5 + 0.12 + 0.02 + 0.3
