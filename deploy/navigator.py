@@ -263,6 +263,7 @@ DEPTH_TOL_M = 1e-6  # a point inside the clearance "comes no deeper" within this
 FOOTPRINT_STEP_M, FOOTPRINT_STEP_RAD = 0.05, 0.1  # the body's poses kept are about this far apart
 MIN_SEARCH_SPEED_MPS = 0.05  # slowing for the end of a way searched: no slower than this (it must get there)
 ROUTE_SIDE_M = 0.1  # the route's point this far to one side (of 1.5 m ahead) picks the recovery's side
+STEER_TOL_RAD = 0.05  # a recovery leg's wheels roll once the car's steering is this near the leg's angle
 ARRIVE_HYSTERESIS_M = 0.01  # growth of the distance to the goal that marks the closest approach
 STOP_REASONS = ("goal", "blocked", "safety_stop", "scan_timeout", "no_scan_yet", "recovery_done")
 
@@ -297,6 +298,7 @@ class Navigator:
         self._side = 0.0  # recovery: +1 turn the nose left, -1 right
         self._recovery_turn = 0.0  # the reverse leg's steering angle or yaw rate
         self._recovery_attempts = 0
+        self._steering = 0.0  # the car's steering angle: the commanded angles, reached at `steer_rate_radps`
         self._route_path_world: Optional[np.ndarray] = None  # the route's way, tracked while the grid is blocked
         self.distance_m = 0.0  # distance driven
         self.last_command = NavCommand(0.0, 0.0, "no_scan_yet")  # what `update` returned last
@@ -385,6 +387,9 @@ class Navigator:
             self.distance_m += step
             self.travel_m += step + TURN_TRAVEL_M * abs(wrap_angle(float(pose[2]) - self._last_yaw))
         self._last_xy, self._last_yaw = xy, float(pose[2])
+        if self.config.steering == "ackermann":  # the diffdrive robot's second command is a yaw rate
+            swing = self.config.recovery.steer_rate_radps * dt
+            self._steering += max(min(self.last_command.steer - self._steering, swing), -swing)
         self._add_footprint(pose)
         if self.route is None and self.config.route.enabled:
             self.route = RouteMap(self.config.route, xy, self.goal)
@@ -881,11 +886,17 @@ class Navigator:
         """The current recovery leg's command: back along the reverse arc, forward at full lock
         toward `_side`, or (the diffdrive robot's forward leg) a turn on the spot."""
         r = self.config.recovery
-        if self._leg == "reverse":
-            return NavCommand(-r.speed_mps, self._recovery_turn, None, replanned, self.plan, True)
         if self.config.steering == "yaw_rate":
+            if self._leg == "reverse":
+                return NavCommand(-r.speed_mps, self._recovery_turn, None, replanned, self.plan, True)
             return NavCommand(0.0, self._side * r.turn, None, replanned, self.plan, True)
-        return NavCommand(r.speed_mps, self._side * r.forward_steer_rad, None, replanned, self.plan, True)
+        speed, steer = (-r.speed_mps, self._recovery_turn) if self._leg == "reverse" else \
+            (r.speed_mps, self._side * r.forward_steer_rad)
+        # the car stands while its steering swings to the leg's angle: the leg's sweep was checked
+        # at that angle (full lock to full lock takes 0.4 s, 6 cm of another arc at 0.15 m/s)
+        if abs(self._steering - steer) > STEER_TOL_RAD:
+            speed = 0.0
+        return NavCommand(speed, steer, None, replanned, self.plan, True)
 
     def _k_turn_tick(self, pose, replanned: bool) -> NavCommand:
         """One tick of the car's K-turn toward the route: done when the route's point lies within

@@ -161,23 +161,31 @@ def test_recovery_backs_up_turning_toward_the_goal_then_replans():
                     config=NavigatorConfig(recovery=classic))
     pose = (0.0, 0.0, 0.0)
     cmd = nav.update(pose, DT, blocked_scan())
-    assert cmd.recovering and cmd.speed < 0 and cmd.stop_reason is None
+    assert cmd.recovering and cmd.speed == 0.0 and cmd.stop_reason is None
     assert cmd.steer < 0  # reversing with the wheels turned right swings the nose left, toward the goal
     backed, forward, ticks = 0.0, 0.0, 0
+    standing = {}  # ticks standing while the steering swings to each leg's angle
     while cmd.recovering:
         new = step(pose, cmd.speed, cmd.steer)
         moved = math.hypot(new[0] - pose[0], new[1] - pose[1])
         if cmd.speed < 0:
             assert forward == 0.0  # the reverse leg first
             backed += moved
-        else:
+        elif cmd.speed > 0:
             assert cmd.steer == pytest.approx(0.6)  # then forward at full lock, toward the goal's side
             forward += moved
+        else:
+            assert moved == 0.0
+            standing[cmd.steer] = standing.get(cmd.steer, 0) + 1
         pose = new
         world_scan = to_child(to_parent(blocked_scan(), (0, 0, 0)), pose)  # the static wall
         cmd = nav.update(pose, DT, world_scan if ticks % 5 == 0 else None)
         ticks += 1
     assert nav.recoveries == 1 and nav.replans == 1  # no replanning while backing up
+    # the steering from centre to the reverse leg's 0.25 rad, then to full lock the other way
+    # (0.85 rad), at 3 rad/s: the wheels roll from within 0.05 rad of the angle
+    rate = nav.config.recovery.steer_rate_radps * DT
+    assert standing == {-0.25: math.ceil((0.25 - 0.05) / rate), 0.6: math.ceil((0.85 - 0.05) / rate)}
     assert 0.4 <= backed <= 0.4 + 0.15 * DT + 1e-9 and 0.3 <= forward <= 0.3 + 0.15 * DT + 1e-9
     assert pose[0] < -0.1 and pose[2] > 1.2  # a three-point turn: backed up and turned left
     assert cmd.speed == 0.0 and nav.plan is None  # waits for the next scan to plan again
@@ -310,9 +318,11 @@ def test_the_blocked_car_k_turns_to_face_the_route_at_full_lock_never_into_a_poi
     legs, leg_length, ticks = [], 0.0, 0
     cmd = nav.update(pose, DT, None)
     while cmd.recovering and ticks < 3000:
-        assert cmd.steer == pytest.approx(0.6 if cmd.speed > 0 else -0.6)  # full lock, the nose turning left
-        if not legs or (cmd.speed > 0) != legs[-1]:
-            legs.append(cmd.speed > 0)
+        forward_leg = cmd.steer > 0  # full lock, the nose turning left: forward to the left, back to the right
+        assert abs(cmd.steer) == pytest.approx(0.6)
+        assert cmd.speed == 0.0 or (cmd.speed > 0) == forward_leg  # standing while the steering swings
+        if not legs or forward_leg != legs[-1]:
+            legs.append(forward_leg)
             leg_length = 0.0
         new = step(pose, cmd.speed, cmd.steer)
         leg_length += math.hypot(new[0] - pose[0], new[1] - pose[1])
@@ -669,7 +679,12 @@ def test_a_blocked_diffdrive_robot_turns_on_the_spot_to_face_the_route_then_plan
     assert nav._recovery_attempts == 0  # a turn on the spot is not one of the bounded attempts
     assert pose[2] == pytest.approx(bearing, abs=0.25 * DT + 1e-9)  # faces the route's point
     car = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 1.0), config=NO_K_TURN)
-    assert car.update((0.0, 0.0, 0.0), DT, wall).speed < 0.0
+    cmd = car.update((0.0, 0.0, 0.0), DT, wall)
+    for _ in range(20):  # standing while its steering swings to the reverse leg's angle
+        if cmd.speed != 0.0:
+            break
+        cmd = car.update((0.0, 0.0, 0.0), DT, None)
+    assert cmd.recovering and cmd.speed < 0.0
 
 
 def test_a_diffdrive_robot_with_nothing_clear_behind_turns_on_the_spot():
