@@ -299,6 +299,7 @@ class Navigator:
         self._recovery_turn = 0.0  # the reverse leg's steering angle or yaw rate
         self._recovery_attempts = 0
         self._steering = 0.0  # the car's steering angle: the commanded angles, reached at `steer_rate_radps`
+        self._direction = 1.0  # +1 forward, -1 back: the way the car last drove
         self._route_path_world: Optional[np.ndarray] = None  # the route's way, tracked while the grid is blocked
         self.distance_m = 0.0  # distance driven
         self.last_command = NavCommand(0.0, 0.0, "no_scan_yet")  # what `update` returned last
@@ -390,6 +391,8 @@ class Navigator:
         if self.config.steering == "ackermann":  # the diffdrive robot's second command is a yaw rate
             swing = self.config.recovery.steer_rate_radps * dt
             self._steering += max(min(self.last_command.steer - self._steering, swing), -swing)
+        if self.last_command.speed != 0.0:
+            self._direction = math.copysign(1.0, self.last_command.speed)
         self._add_footprint(pose)
         if self.route is None and self.config.route.enabled:
             self.route = RouteMap(self.config.route, xy, self.goal)
@@ -426,8 +429,11 @@ class Navigator:
         if self.plan is None:
             return NavCommand(0.0, 0.0, "no_scan_yet")
         if self._search_way(pose, scan_world is not None, replanned):
-            speed = self._search_speed() * float(self._search.directions[0])
-            return NavCommand(speed, float(self._search.steers[0]), None, replanned, self.plan, searching=True)
+            direction, steer = float(self._search.directions[0]), float(self._search.steers[0])
+            speed = self._search_speed() * direction
+            if direction != self._direction and abs(self._steering - steer) > STEER_TOL_RAD:
+                speed = 0.0  # a change of direction: the steering swings standing, as the search drives it
+            return NavCommand(speed, steer, None, replanned, self.plan, searching=True)
         if self.plan is None:  # the way searched ended: wait for the next scan's plan
             return NavCommand(0.0, 0.0, "recovery_done", replanned)
         if (replanned and self._closest_inside == math.inf and self._route_behind(pose)
@@ -561,9 +567,8 @@ class Navigator:
         ahead = np.arange(0.0, r.search_progress_m + 0.6 + 1e-9, 0.1)
         way = to_child(np.array([self.route.along(pose, d) for d in ahead]), pose)
         reach = ahead[-1] + config.step_m + 0.5
-        last = self.last_command  # the steering is where that left it
         found = lattice.search(within(self._obstacles_body(pose, reach), (0.0, 0.0), reach), way, config,
-                               last.steer, -1.0 if last.speed < 0 else 1.0)
+                               self._steering, self._direction)
         if found is None or found.progress_m < r.search_gain_m:
             return None
         length = _polyline_length(found.poses[:, :2])

@@ -5,6 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from deploy import navigator
 from deploy.navigator import MIN_SEARCH_SPEED_MPS, Navigator, NavigatorConfig, RecoveryConfig
 from deploy.planner import Planner
 from deploy.route import RouteConfig
@@ -753,15 +754,19 @@ def test_with_the_route_behind_the_car_turns_round_by_its_arcs_and_the_robot_on_
 def _back_and_round_by_arcs(config: RecoveryConfig):
     """The car (braking and accelerating at the JetRacer's 1 m/s^2) 0.4 m from a wall across its way,
     the goal behind it to the left: it searches its arcs, backs up and drives forward round. Its true
-    speed at each tick where a searched way's command stops or changes direction, and the fastest
-    it drove."""
+    speed at each tick where a searched way's command stops or changes direction, the fastest it
+    drove, and the most its steering lay off a searched way's angle when a command set off the
+    other way."""
     wall = np.stack([np.full(81, 0.4), np.linspace(-1.0, 1.0, 81)], axis=1)  # world frame
     nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(-2.0, 2.0),
                     config=NavigatorConfig(recovery=config))
     pose, steering, speed = (0.0, 0.0, 0.0), 0.0, 0.0
     cmd = nav.update(pose, DT, wall)
-    at_turns, fastest = [], 0.0
+    at_turns, fastest, off_angle, direction = [], 0.0, 0.0, 1.0
     for tick in range(3000):
+        if cmd.searching and cmd.speed * direction < 0.0:  # sets off the other way
+            off_angle = max(off_angle, abs(cmd.steer - steering))
+        direction = math.copysign(1.0, cmd.speed) if cmd.speed else direction
         steering += max(min(cmd.steer - steering, config.steer_rate_radps * DT), -config.steer_rate_radps * DT)
         speed += max(min(cmd.speed - speed, 1.0 * DT), -1.0 * DT)
         pose = step(pose, speed, steering)
@@ -772,7 +777,7 @@ def _back_and_round_by_arcs(config: RecoveryConfig):
             at_turns.append(abs(speed))
         if not cmd.searching and not last.searching:
             break
-    return at_turns, fastest
+    return at_turns, fastest, off_angle
 
 
 def test_the_car_slows_to_stop_where_its_searched_way_ends_or_turns_back():
@@ -780,13 +785,22 @@ def test_the_car_slows_to_stop_where_its_searched_way_ends_or_turns_back():
     each change of direction and for the way's end, so that it is nearly stopped there (a car that
     braked only there would coast 3 cm on at 0.25 m/s and 1 m/s^2); without the slowing it is not."""
     r = RecoveryConfig()
-    at_turns, fastest = _back_and_round_by_arcs(r)
+    at_turns, fastest, _ = _back_and_round_by_arcs(r)
     assert len(at_turns) >= 2 and fastest == pytest.approx(r.search_speed_mps, abs=1e-6)
     assert max(at_turns) <= MIN_SEARCH_SPEED_MPS + 1.0 * DT + 1e-9
-    at_turns, _ = _back_and_round_by_arcs(replace(r, search_brake_mps2=1e6))  # no slowing
+    at_turns, _, _ = _back_and_round_by_arcs(replace(r, search_brake_mps2=1e6))  # no slowing
     assert max(at_turns) > 0.8 * r.search_speed_mps
     with pytest.raises(ValueError, match="search_brake_mps2"):
         RecoveryConfig(search_brake_mps2=0.0)
+
+
+def test_at_a_change_of_direction_on_a_searched_way_the_car_stands_while_its_steering_swings():
+    """deploy.lattice plans a change of direction with the steering swung standing (within a
+    direction it models the swing while driving): the car sets off the other way only once its
+    steering (3 rad/s here, as the navigator follows it) is within 0.05 rad of the arc's angle."""
+    r = RecoveryConfig()
+    _, _, off_angle = _back_and_round_by_arcs(r)
+    assert off_angle <= navigator.STEER_TOL_RAD + r.steer_rate_radps * DT + 1e-9
 
 
 def test_with_the_route_behind_and_no_way_by_its_arcs_the_car_k_turns_to_face_it():
