@@ -66,7 +66,8 @@ class RecoveryConfig:
     forward_distance_m: float = 0.0
     forward_steer_rad: float = JETRACER.max_steer_rad
     wheelbase_m: float = JETRACER.wheelbase_m
-    steer_rate_radps: float = JETRACER.max_steer_rate_radps  # how fast the steering moves (the search's arcs)
+    # how fast the steering moves: the search's arcs, and the legs' wait for it
+    steer_rate_radps: float = JETRACER.max_steer_rate_radps
     rear_x_m: float = JETRACER.body_center_x_m - JETRACER.length_m / 2.0  # the car's back, body frame
     front_x_m: float = JETRACER.body_center_x_m + JETRACER.length_m / 2.0  # and its front
     half_width_m: float = JETRACER.width_m / 2.0 + 0.03  # with the clearance kept from every point
@@ -263,7 +264,8 @@ DEPTH_TOL_M = 1e-6  # a point inside the clearance "comes no deeper" within this
 FOOTPRINT_STEP_M, FOOTPRINT_STEP_RAD = 0.05, 0.1  # the body's poses kept are about this far apart
 MIN_SEARCH_SPEED_MPS = 0.05  # slowing for the end of a way searched: no slower than this (it must get there)
 ROUTE_SIDE_M = 0.1  # the route's point this far to one side (of 1.5 m ahead) picks the recovery's side
-STEER_TOL_RAD = 0.05  # a recovery leg's wheels roll once the car's steering is this near the leg's angle
+# a recovery leg, or a way searched after a change of direction, rolls once the car's steering is this near its angle
+STEER_TOL_RAD = 0.05
 ARRIVE_HYSTERESIS_M = 0.01  # growth of the distance to the goal that marks the closest approach
 STOP_REASONS = ("goal", "blocked", "safety_stop", "scan_timeout", "no_scan_yet", "recovery_done")
 
