@@ -43,7 +43,7 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 
 from smartbsp.frames import compose, finite_rows, to_child, to_parent, within, wrap_angle
-from smartbsp.vehicle import JETRACER
+from smartbsp.vehicle import JETRACER, clamp
 
 from . import lattice
 from .lattice import LatticeConfig, LatticePath
@@ -392,9 +392,9 @@ class Navigator:
         self._last_xy, self._last_yaw = xy, float(pose[2])
         if self.config.steering == "ackermann":  # the diffdrive robot's second command is a yaw rate
             swing = self.config.recovery.steer_rate_radps * dt
-            self._steering += max(min(self.last_command.steer - self._steering, swing), -swing)
-        if self.last_command.speed != 0.0:
-            self._direction = math.copysign(1.0, self.last_command.speed)
+            self._steering += clamp(self.last_command.steer - self._steering, -swing, swing)
+            if self.last_command.speed != 0.0:
+                self._direction = math.copysign(1.0, self.last_command.speed)
         self._add_footprint(pose)
         if self.route is None and self.config.route.enabled:
             self.route = RouteMap(self.config.route, xy, self.goal)
@@ -433,7 +433,7 @@ class Navigator:
         if self._search_way(pose, scan_world is not None, replanned):
             direction, steer = float(self._search.directions[0]), float(self._search.steers[0])
             speed = self._search_speed() * direction
-            if direction != self._direction and abs(self._steering - steer) > STEER_TOL_RAD:
+            if direction != self._direction and not self._steered(steer):
                 speed = 0.0  # a change of direction: the steering swings standing, as the search drives it
             return NavCommand(speed, steer, None, replanned, self.plan, searching=True)
         if self.plan is None:  # the way searched ended: wait for the next scan's plan
@@ -901,9 +901,13 @@ class Navigator:
             (r.speed_mps, self._side * r.forward_steer_rad)
         # the car stands while its steering swings to the leg's angle: the leg's sweep was checked
         # at that angle (full lock to full lock takes 0.4 s, 6 cm of another arc at 0.15 m/s)
-        if abs(self._steering - steer) > STEER_TOL_RAD:
+        if not self._steered(steer):
             speed = 0.0
         return NavCommand(speed, steer, None, replanned, self.plan, True)
+
+    def _steered(self, steer: float) -> bool:
+        """The car's steering is within `STEER_TOL_RAD` of `steer`: its wheels may roll."""
+        return abs(self._steering - steer) <= STEER_TOL_RAD
 
     def _k_turn_tick(self, pose, replanned: bool) -> NavCommand:
         """One tick of the car's K-turn toward the route: done when the route's point lies within
