@@ -60,7 +60,7 @@ class RecoveryConfig:
     distance_m: float = 0.4  # the reverse leg
     turn: float = 0.25  # reversing: steering angle (rad) for the car, yaw rate (rad/s) for the diffdrive robot
     # the forward leg of the three-point turn: the car at `forward_steer_rad` for this distance, the
-    # diffdrive robot turning on the spot at `turn` rad/s through `forward_distance_m / 0.2` rad.
+    # diffdrive robot turning on the spot at `spin_rate_radps` through `forward_distance_m / 0.2` rad.
     # Off (0) by default: in the drive test around one post it turned the car away from the goal
     # for good (docs/planner.md, "Recovery")
     forward_distance_m: float = 0.0
@@ -125,11 +125,17 @@ class RecoveryConfig:
     search_behind_rad: float = math.pi / 2.0
     # the diffdrive robot with nothing clear behind turns on the spot this far (rad) instead
     spin_rad: float = 0.8
+    # the diffdrive robot's turns on the spot (rad/s): facing the route and the spin above. At the
+    # reverse leg's 0.25 rad/s a turn to face a route 2.4 rad off took 9.6 s standing, and the
+    # Jackal was judged stuck in open worlds (scenario 1, seeds 5011 and 5077); docs/planner.md
+    spin_rate_radps: float = 1.0
 
     def __post_init__(self):
         if not (self.speed_mps > 0.0 and self.search_speed_mps > 0.0 and self.search_brake_mps2 > 0.0):
             raise ValueError("recovery speed_mps, search_speed_mps and search_brake_mps2 must be > 0, got "
                              f"{self.speed_mps!r}, {self.search_speed_mps!r}, {self.search_brake_mps2!r}")
+        if not self.spin_rate_radps > 0.0:
+            raise ValueError(f"recovery spin_rate_radps must be > 0, got {self.spin_rate_radps!r}")
         if not (self.stall_s >= 0.0 and self.stall_radius_m > 0.0):
             raise ValueError(f"recovery stall_s must be >= 0 and stall_radius_m > 0, got {self.stall_s!r}, "
                              f"{self.stall_radius_m!r}")
@@ -896,7 +902,7 @@ class Navigator:
         if self.config.steering == "yaw_rate":
             if self._leg == "reverse":
                 return NavCommand(-r.speed_mps, self._recovery_turn, None, replanned, self.plan, True)
-            return NavCommand(0.0, self._side * r.turn, None, replanned, self.plan, True)
+            return NavCommand(0.0, self._side * r.spin_rate_radps, None, replanned, self.plan, True)
         speed, steer = (-r.speed_mps, self._recovery_turn) if self._leg == "reverse" else \
             (r.speed_mps, self._side * r.forward_steer_rad)
         # the car stands while its steering swings to the leg's angle: the leg's sweep was checked

@@ -125,7 +125,9 @@ def navigator_config(vehicle, lidar_xy: Sequence[float], goal_tolerance_m: float
                               half_width_m=vehicle.width_m / 2.0 + SIDE_MARGIN_M,
                               wheelbase_m=vehicle.wheelbase_m if car else RecoveryConfig.wheelbase_m,
                               forward_steer_rad=vehicle.max_steer_rad if car else RecoveryConfig.forward_steer_rad,
-                              steer_rate_radps=vehicle.max_steer_rate_radps if car else RecoveryConfig.steer_rate_radps)
+                              steer_rate_radps=vehicle.max_steer_rate_radps if car else RecoveryConfig.steer_rate_radps,
+                              spin_rate_radps=RecoveryConfig.spin_rate_radps if car else
+                              min(RecoveryConfig.spin_rate_radps, vehicle.max_yaw_rate_radps))
     return NavigatorConfig(replan_fraction=replan_fraction, goal_tolerance_m=goal_tolerance_m,
                            planning_origin_m=(float(lidar_xy[0]), float(lidar_xy[1])),
                            steering=vehicle.steering, view_yaw_rad=lidar.mount_yaw_rad,

@@ -666,7 +666,8 @@ def test_a_blocked_diffdrive_robot_turns_on_the_spot_to_face_the_route_then_plan
                     config=NavigatorConfig(steering="yaw_rate"))
     pose = (0.0, 0.0, 0.0)
     cmd = nav.update(pose, DT, wall)
-    assert not nav.plan.ok and cmd.recovering and cmd.speed == 0.0 and cmd.steer < 0.0
+    rate = nav.config.recovery.spin_rate_radps
+    assert not nav.plan.ok and cmd.recovering and cmd.speed == 0.0 and cmd.steer == pytest.approx(-rate)
     ahead = to_child(nav.route.along(pose, nav.config.recovery.face_look_m)[None], pose)[0]
     bearing = math.atan2(ahead[1], ahead[0])  # of the route's point 0.5 m ahead: the way into the gap
     assert bearing < -nav.config.recovery.face_route_rad
@@ -678,7 +679,8 @@ def test_a_blocked_diffdrive_robot_turns_on_the_spot_to_face_the_route_then_plan
         ticks += 1
     assert cmd.stop_reason == "recovery_done" and nav.recoveries == 1
     assert nav._recovery_attempts == 0  # a turn on the spot is not one of the bounded attempts
-    assert pose[2] == pytest.approx(bearing, abs=0.25 * DT + 1e-9)  # faces the route's point
+    assert pose[2] == pytest.approx(bearing, abs=rate * DT + 1e-9)  # faces the route's point
+    assert ticks == pytest.approx(abs(bearing) / (rate * DT), abs=1)  # at the spin's rate all the way
     car = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 1.0), config=NO_K_TURN)
     cmd = car.update((0.0, 0.0, 0.0), DT, wall)
     for _ in range(20):  # standing while its steering swings to the reverse leg's angle
@@ -686,6 +688,19 @@ def test_a_blocked_diffdrive_robot_turns_on_the_spot_to_face_the_route_then_plan
             break
         cmd = car.update((0.0, 0.0, 0.0), DT, None)
     assert cmd.recovering and cmd.speed < 0.0
+
+
+def test_a_diffdrive_robot_turns_on_the_spot_no_faster_than_it_can():
+    """The turns on the spot run at `spin_rate_radps`, capped at the robot's own yaw rate limit."""
+    from deploy.stack import navigator_config
+    from smartbsp.vehicle import JACKAL, JETRACER
+
+    assert navigator_config(JACKAL, (0.12, 0.0), 0.5).recovery.spin_rate_radps == RecoveryConfig.spin_rate_radps
+    slow = replace(JACKAL, max_yaw_rate_radps=0.5)
+    assert navigator_config(slow, (0.12, 0.0), 0.5).recovery.spin_rate_radps == 0.5
+    assert navigator_config(JETRACER, (0.0, 0.0), 0.5).recovery.spin_rate_radps == RecoveryConfig.spin_rate_radps
+    with pytest.raises(ValueError, match="spin_rate_radps"):
+        RecoveryConfig(spin_rate_radps=0.0)
 
 
 def test_a_diffdrive_robot_with_nothing_clear_behind_turns_on_the_spot():
@@ -700,7 +715,7 @@ def test_a_diffdrive_robot_with_nothing_clear_behind_turns_on_the_spot():
                     config=NavigatorConfig(steering="yaw_rate", recovery=no_facing))
     pose = (0.0, 0.0, 0.0)
     cmd = nav.update(pose, DT, scan)
-    assert cmd.recovering and cmd.speed == 0.0 and abs(cmd.steer) == pytest.approx(no_facing.turn)
+    assert cmd.recovering and cmd.speed == 0.0 and abs(cmd.steer) == pytest.approx(no_facing.spin_rate_radps)
     assert nav._recovery_attempts == 1 and nav.refusals == 0
     turned, ticks = 0.0, 0
     while cmd.recovering:
@@ -709,7 +724,7 @@ def test_a_diffdrive_robot_with_nothing_clear_behind_turns_on_the_spot():
         cmd = nav.update(pose, DT, to_child(to_parent(scan, (0, 0, 0)), pose) if ticks % 5 == 0 else None)
         ticks += 1
     assert cmd.stop_reason == "recovery_done"
-    assert no_facing.spin_rad <= turned <= no_facing.spin_rad + no_facing.turn * DT + 1e-9
+    assert no_facing.spin_rad <= turned <= no_facing.spin_rad + no_facing.spin_rate_radps * DT + 1e-9
     car = Navigator(Planner(None), PurePursuitTracker(), goal_world=(3.0, 2.0), config=NO_K_TURN)
     cmd = car.update((0.0, 0.0, 0.0), DT, scan)
     assert cmd.stop_reason == "blocked" and not cmd.recovering and car.refusals == 1
