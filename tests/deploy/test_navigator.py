@@ -669,7 +669,7 @@ def test_a_blocked_diffdrive_robot_turns_on_the_spot_to_face_the_route_then_plan
     rate = nav.config.recovery.spin_rate_radps
     assert not nav.plan.ok and cmd.recovering and cmd.speed == 0.0 and cmd.steer == pytest.approx(-rate)
     ahead = to_child(nav.route.along(pose, nav.config.recovery.face_look_m)[None], pose)[0]
-    bearing = math.atan2(ahead[1], ahead[0])  # of the route's point 0.5 m ahead: the way into the gap
+    bearing = math.atan2(ahead[1], ahead[0])  # of the route's point face_look_m ahead: the way into the gap
     assert bearing < -nav.config.recovery.face_route_rad
     ticks = 0
     while cmd.recovering:
