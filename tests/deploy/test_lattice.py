@@ -105,6 +105,19 @@ def test_the_way_round_a_sharp_bend_keeps_the_body_clear_of_the_walls():
     assert np.hypot(*np.diff(found.poses[:, :2], axis=0).T).max() <= 0.03 + 1e-9
 
 
+def test_the_way_through_a_gap_the_body_fits_with_a_few_centimetres_to_spare():
+    """A passage 0.31 m wide, 1.2 m long, dead ahead: the body with its clearance is 0.23 m wide, and
+    the raster's conservative excess (two cell diagonals) leaves it open; the way goes through it
+    straight, off every wall point. (With 2 cm cells the raster closed it: the car stood before a
+    0.35 m gap in clutter 17001.)"""
+    half = 0.155
+    walls = np.vstack([line((0.3, -half), (1.5, -half)), line((0.3, half), (1.5, half))])
+    found = lattice.search(walls, line((0.0, 0.0), (2.0, 0.0), 0.1), CAR)
+    assert found is not None and found.progress_m >= CAR.progress_m - 1e-9
+    assert (found.directions > 0).all() and not body_hits(walls, found.poses, CAR)
+    assert np.abs(found.poses[:, 1]).max() < half - CAR.half_width_m
+
+
 def test_no_way_when_every_first_arc_meets_a_point():
     wall = line((0.25, -1.0), (0.25, 1.0))
     assert lattice.search(wall, line((0.0, 0.0), (2.0, 0.0), 0.1), CAR) is None
