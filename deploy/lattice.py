@@ -26,8 +26,8 @@ from .route import dilate
 
 # 1 cm: the raster blocks a place up to two cell diagonals farther than the discs' radius from a
 # point (2.8 cm here). At 2 cm (5.7 cm) a way could need a gap 0.36 m wide for the JetRacer's 0.23 m
-# (its 0.17 m with the 3 cm kept each side): the car stood in a pocket before a 0.35 m gap it fits
-# (clutter 17001; docs/planner.md)
+# (its 0.17 m with the 3 cm kept each side); in clutter 17001 the car went to and fro in a pocket
+# before a 0.35 m gap until the run was stuck, and now leaves it (docs/planner.md)
 RASTER_M = 0.01
 
 

@@ -108,8 +108,7 @@ def test_the_way_round_a_sharp_bend_keeps_the_body_clear_of_the_walls():
 def test_the_way_through_a_gap_the_body_fits_with_a_few_centimetres_to_spare():
     """A passage 0.31 m wide, 1.2 m long, dead ahead: the body with its clearance is 0.23 m wide, and
     the raster's conservative excess (two cell diagonals) leaves it open; the way goes through it
-    straight, off every wall point. (With 2 cm cells the raster closed it: the car stood before a
-    0.35 m gap in clutter 17001.)"""
+    straight, off every wall point. (With 2 cm cells the raster closed it.)"""
     half = 0.155
     walls = np.vstack([line((0.3, -half), (1.5, -half)), line((0.3, half), (1.5, half))])
     found = lattice.search(walls, line((0.0, 0.0), (2.0, 0.0), 0.1), CAR)
