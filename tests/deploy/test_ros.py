@@ -198,11 +198,12 @@ def test_the_node_drives_the_ros_twin_to_a_goal_given_in_the_map_frame(ros, tmp_
     scan = rec.get("/scan")[-1][1]
     assert scan.header.frame_id == "laser_frame" and len(scan.ranges) == 360
     # the node commands on the sim clock, once per 50 Hz control tick at most; a loaded machine
-    # makes it miss ticks (26-37 Hz measured at 2x real time with this machine shared 8-fold), never add any
+    # makes it miss ticks (26-37 Hz measured at 2x real time with this machine shared 8-fold), never add any.
+    # Only driving commands count: if the twin stalls, the stale-input fail-safe adds zeros in wall time.
     cmds = rec.get("/cmd_vel")
     t_first = next(t for t, m in cmds if moving(m))
     t_last = max(t for t, m in cmds if not zero(m))
-    n = sum(1 for t, _ in cmds if t_first <= t <= t_last)
+    n = sum(1 for t, m in cmds if t_first <= t <= t_last and not zero(m))
     sim = [m.header.stamp.to_sec() for t, m in rec.get("/odom") if t_first <= t <= t_last]
     assert 20.0 <= n / (sim[-1] - sim[0]) <= 51.0
     assert zero(cmds[-1][1])  # stopped at the goal
