@@ -404,6 +404,8 @@ class Navigator:
         self._add_footprint(pose)
         if self.route is None and self.config.route.enabled:
             self.route = RouteMap(self.config.route, xy, self.goal)
+        if self.route is not None:
+            self.route.cover(xy)
         if self._arrived(self.distance_to_goal(pose)):
             return NavCommand(0.0, 0.0, "goal")
         replanned = False

@@ -9,9 +9,11 @@ keeps a coarse occupancy grid in the odometry frame (`RouteConfig.cell_m`, every
 free). Cells within the vehicle's half width (plus margin) of a marked cell cost `blocked_cost`
 per step rather than being forbidden, so that a route exists even when the car stands close to an
 obstacle; marked cells are forbidden; a band `soft_m` beyond costs `soft_cost`, which keeps the
-route in the middle of gaps; the cells up to `behind_m` behind a point along its beam cost
-`behind_cost` (an obstacle has depth); the cells of a way the navigator gave up (`give_up`) cost
-`given_up_cost`; neither is ever forbidden. The planner is then given the point `lookahead_m`
+route in the middle of gaps and off narrow ones where there is a wider way; the cells up to
+`behind_m` behind a point along its beam cost `behind_cost` (an obstacle has depth); the cells the
+vehicle has driven over (`cover`) cost `covered_cost`, so that the route takes new ground before
+going back the way it came; the cells of a way the navigator gave up (`give_up`) cost
+`given_up_cost`; none of these is ever forbidden. The planner is then given the point `lookahead_m`
 along the route instead of the goal. The goal itself still decides arrival. On the car the search
 runs in a thread of its own (`background`), so that the drive loop never waits for it.
 docs/planner.md, "Route", has the rule and its limits (odometry drift smears the map; a moved
@@ -40,17 +42,24 @@ class RouteConfig:
     max_range_m: float = 6.0  # scan points farther from the LiDAR are not mapped
     clearance_m: float = 0.14  # the vehicle's half width plus a margin (deploy.stack sets it per vehicle)
     soft_m: float = 0.3
+    # a gap narrower than about 0.9 m is all soft band: at 3 the route went through gaps where the
+    # JetRacer could not turn, and the car backed out of the pockets behind them for longer than the
+    # run's stuck rule allows (clutter 19011, 27017); docs/planner.md, "Route"
+    soft_cost: float = 20.0
     # a lane this near an obstacle is narrower than the vehicle with its margins: at 25 the route
     # went through 0.25 m gaps between boxes that the JetRacer (0.17 m wide, 3 cm kept each side)
     # could not pass, rather than round the arena's side wall (clutter 9016: stuck before such a
     # gap; now round the wall, reached); docs/planner.md, "Route"
     blocked_cost: float = 300.0
-    soft_cost: float = 3.0
     given_up_cost: float = 100.0  # a cell of a way the navigator gave up (`give_up`): costly, never forbidden
     # the cells up to this far behind each point, seen from the LiDAR, cost `behind_cost` (never
     # forbidden): an obstacle has depth, and the unseen inside of two boxes that touch is no way
     behind_m: float = 0.2
     behind_cost: float = 25.0
+    # the cells within `covered_radius_m` of where the vehicle has been cost this much: out of a dead
+    # end the route takes a way on new ground before the way it came in by
+    covered_cost: float = 3.0
+    covered_radius_m: float = 0.2
     lookahead_m: float = 1.5
     period_s: float = 0.5
     # bound on one search's work (cells taken from the queue); past it, the route to the cell
@@ -70,8 +79,10 @@ class RouteConfig:
                 raise ValueError(f"route {name} must be > 0, got {getattr(self, name)!r}")
         if self.clearance_m < 0.0 or self.soft_m < 0.0 or self.max_cells < 100 or self.max_expansions < 1:
             raise ValueError("route clearance_m and soft_m must be >= 0, max_cells >= 100, max_expansions >= 1")
-        if min(self.blocked_cost, self.soft_cost, self.given_up_cost, self.behind_cost) < 1.0 or self.behind_m < 0.0:
-            raise ValueError("route blocked_cost, soft_cost, given_up_cost and behind_cost must be >= 1, behind_m >= 0")
+        if (min(self.blocked_cost, self.soft_cost, self.given_up_cost, self.behind_cost, self.covered_cost) < 1.0
+                or self.behind_m < 0.0 or self.covered_radius_m < 0.0):
+            raise ValueError("route blocked_cost, soft_cost, given_up_cost, behind_cost and covered_cost must be "
+                             ">= 1, behind_m and covered_radius_m >= 0")
 
 
 _STEPS = [(di, dj, math.hypot(di, dj)) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
@@ -93,6 +104,11 @@ class RouteMap:
         self.occupied = np.zeros(self.shape, dtype=bool)
         self.given_up = np.zeros(self.shape, dtype=bool)  # the cells of ways given up (`give_up`)
         self.behind = np.zeros(self.shape, dtype=bool)  # the cells just behind a point (`add`)
+        self.covered = np.zeros(self.shape, dtype=bool)  # the cells the vehicle has driven over (`cover`)
+        r = config.covered_radius_m
+        steps = np.arange(-math.floor(r / self.cell_m + 1e-9), math.floor(r / self.cell_m + 1e-9) + 1) * self.cell_m
+        disc = np.stack(np.meshgrid(steps, steps), axis=-1).reshape(-1, 2)
+        self._cover_disc = disc[np.hypot(disc[:, 0], disc[:, 1]) <= r + 1e-9]  # `cover`'s offsets, a cell apart
         self.goal = np.asarray(goal_xy[:2], dtype=np.float64)
         self._costs: Optional[List[float]] = None  # per cell, flat; None: the map changed since
         self.route: Optional[np.ndarray] = None  # [K, 2] the latest route, car to goal (cell centres)
@@ -121,6 +137,10 @@ class RouteMap:
             self._mark(self.behind, np.stack([(points[:, 0] + depths * (dx / norm)).ravel(),
                                               (points[:, 1] + depths * (dy / norm)).ravel()], axis=1))
 
+    def cover(self, xy: Sequence[float]) -> None:
+        """Mark the cells within `covered_radius_m` of `xy` as driven over."""
+        self._mark(self.covered, np.asarray(xy[:2], dtype=np.float64) + self._cover_disc)
+
     def give_up(self, points_world: np.ndarray) -> None:
         """Mark the cells of `points_world` as a way given up, and search again at the next
         `waypoint`: each such cell costs `given_up_cost`, so that the route goes another way where
@@ -148,6 +168,7 @@ class RouteMap:
         cost = np.where(soft, c.soft_cost, 1.0)
         cost = np.where(near, c.blocked_cost, cost)
         cost = np.where(self.behind, np.maximum(cost, c.behind_cost), cost)
+        cost = np.where(self.covered, np.maximum(cost, c.covered_cost), cost)
         cost = np.where(self.given_up, np.maximum(cost, c.given_up_cost), cost)
         cost = np.where(self.occupied, math.inf, cost)
         return np.pad(cost, 1, constant_values=math.inf).ravel().tolist()

@@ -34,6 +34,11 @@ TRACKERS = ("pure_pursuit", "pid")
 DEFAULT_TRACKER = "pure_pursuit"  # the car's; the differential-drive robots steer by the heading PID
 SIDE_MARGIN_M = 0.03  # clearance beside the vehicle for the stop zone, the near-field check and backing up
 ROUTE_MARGIN_M = 0.05  # the route's clearance beyond the half width (the map's cells are 0.1 m)
+# the route's soft band and covered ground for a robot that turns on the spot: a narrow gap with a
+# bend past it, or a pocket, is no trap for it, and the car's costs (RouteConfig's defaults) made
+# the Jackal's BARN runs slower (docs/planner.md, "Route")
+DIFFDRIVE_SOFT_COST = 3.0
+DIFFDRIVE_COVERED_COST = 1.0
 
 _ACTORS: Dict[Tuple[str, GridSpec, Tuple[str, ...]], object] = {}
 
@@ -132,4 +137,6 @@ def navigator_config(vehicle, lidar_xy: Sequence[float], goal_tolerance_m: float
                            planning_origin_m=(float(lidar_xy[0]), float(lidar_xy[1])),
                            steering=vehicle.steering, view_yaw_rad=lidar.mount_yaw_rad,
                            view_fov_rad=min(lidar.fov_rad, 2.0 * math.pi), recovery=recovery,
-                           route=RouteConfig(clearance_m=vehicle.width_m / 2.0 + ROUTE_MARGIN_M, background=real_time))
+                           route=RouteConfig(clearance_m=vehicle.width_m / 2.0 + ROUTE_MARGIN_M, background=real_time,
+                                             soft_cost=RouteConfig.soft_cost if car else DIFFDRIVE_SOFT_COST,
+                                             covered_cost=RouteConfig.covered_cost if car else DIFFDRIVE_COVERED_COST))

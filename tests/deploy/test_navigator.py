@@ -64,6 +64,24 @@ def test_replans_every_tenth_of_the_path_and_reaches_goal():
     assert len(nav.plan_latencies_s) == nav.replans
 
 
+def test_the_route_map_is_covered_where_the_vehicle_drove():
+    """Each tick marks the ground under the vehicle on the route map (`RouteMap.cover`): the cells
+    along the way driven, and none off it."""
+    nav = Navigator(Planner(None), PurePursuitTracker(), goal_world=(4.0, 0.0),
+                    config=NavigatorConfig(goal_tolerance_m=0.2))
+    pose, driven = (0.0, 0.0, 0.0), []
+    for _ in range(200):
+        cmd = nav.update(pose, DT, np.empty((0, 2)))
+        driven.append(pose[:2])
+        pose = step(pose, cmd.speed, cmd.steer)
+    driven = np.array(driven)
+    assert driven[:, 0].max() > 1.0
+    cells = nav.route._index(driven)
+    assert nav.route.covered[cells[:, 0], cells[:, 1]].all()
+    assert not nav.route.covered[nav.route.cell((driven[:, 0].max() + 0.5, 0.0))]
+    assert not nav.route.covered[nav.route.cell((0.5, 0.5))]
+
+
 def drive_until_goal(nav, pose, ticks=3000):
     """(stop pose, least distance to the goal on the way)."""
     closest = math.inf
@@ -701,6 +719,19 @@ def test_a_diffdrive_robot_turns_on_the_spot_no_faster_than_it_can():
     assert navigator_config(JETRACER, (0.0, 0.0), 0.5).recovery.spin_rate_radps == RecoveryConfig.spin_rate_radps
     with pytest.raises(ValueError, match="spin_rate_radps"):
         RecoveryConfig(spin_rate_radps=0.0)
+
+
+def test_the_car_alone_gets_the_routes_costly_soft_band_and_covered_ground():
+    """The car's route keeps off narrow gaps (soft band 20 per cell) and its own track (3); a robot
+    that turns on the spot keeps session 18's 3 and 1 (deploy.stack, docs/planner.md "Route")."""
+    from deploy.stack import navigator_config
+    from smartbsp.vehicle import JACKAL, JETRACER, PAPER_DIFFDRIVE
+
+    car = navigator_config(JETRACER, (0.0, 0.0), 0.5).route
+    assert (car.soft_cost, car.covered_cost) == (RouteConfig.soft_cost, RouteConfig.covered_cost) == (20.0, 3.0)
+    for robot in (JACKAL, PAPER_DIFFDRIVE):
+        route = navigator_config(robot, (0.12, 0.0), 0.5).route
+        assert (route.soft_cost, route.covered_cost) == (3.0, 1.0)
 
 
 def test_a_diffdrive_robot_with_nothing_clear_behind_turns_on_the_spot():

@@ -209,8 +209,8 @@ def test_a_gap_narrower_than_the_vehicles_lane_is_rounded_where_a_way_round_is_n
     """A wall across the way with a 0.25 m gap in it (the clutter generator's narrowest, which the
     JetRacer with 3 cm kept each side passes only dead straight) and its ends 8 m off the line: the
     route goes round a wall's end, some 13 m longer, at the default lane cost (300 per cell), and
-    through the gap at the old 25, where that detour costs more than the gap (its one costly cell
-    and the two behind the wall's points, 25 each)."""
+    through the gap at the old 25 (with session 18's soft band at 3), where that detour costs more
+    than the gap (its one costly cell and the two behind the wall's points, 25 each)."""
     def crossing(config):
         m = RouteMap(config, (0.0, 0.0), (4.0, 0.0))
         ys = np.arange(-8.0, 8.0 + 1e-9, 0.02)
@@ -224,7 +224,57 @@ def test_a_gap_narrower_than_the_vehicles_lane_is_rounded_where_a_way_round_is_n
 
     config = RouteConfig(margin_m=10.0, max_expansions=10 ** 6, clearance_m=0.135)
     assert crossing(config) > 8.0  # round an end
-    assert crossing(replace(config, blocked_cost=25.0)) < 0.1  # through the gap
+    assert crossing(replace(config, blocked_cost=25.0, soft_cost=3.0)) < 0.1  # through the gap
+
+
+def test_a_gap_in_the_soft_band_is_rounded_where_the_way_round_is_short_and_taken_at_the_old_cost():
+    """A wall across the way 2.5 m each side of the line, with a 0.6 m gap in it: every cell of the
+    gap lies in the soft band (within 0.435 m of a point), none in the lane. At the default soft cost
+    (20) the route goes round a wall's end, about 3 m longer; at session 18's 3 it goes through."""
+    def crossing(config):
+        m = RouteMap(config, (0.0, 0.0), (4.0, 0.0))
+        ys = np.arange(-2.5, 2.5 + 1e-9, 0.02)
+        m.add(np.stack([np.full_like(ys, 2.0), ys], axis=1)[np.abs(ys) >= 0.3], (1.0, 0.0))
+        assert m.waypoint((0.0, 0.0), 0.0) is not None
+        at_wall = m.route[np.abs(m.route[:, 0] - 2.0) < 0.05]
+        assert route_cost(m, m.route) == pytest.approx(dijkstra_cost(m, m.cell((0.0, 0.0)), m.cell((4.0, 0.0))))
+        return np.abs(at_wall[:, 1]).min()
+
+    config = RouteConfig(margin_m=4.0, clearance_m=0.135)
+    assert config.soft_cost == 20.0
+    assert crossing(config) > 2.5  # round an end
+    assert crossing(replace(config, soft_cost=3.0)) < 0.1  # through the gap
+
+
+def test_ground_driven_over_costs_more_and_the_route_takes_new_ground_beside_it():
+    """`cover`: every cell within `covered_radius_m` of a place driven over costs `covered_cost`
+    (brute force over cell centres, give or take half a cell's diagonal), and a route along a line
+    driven end to end keeps off it where new ground beside it is cheaper; with the cost at 1 it runs
+    on the line."""
+    c = RouteConfig(margin_m=1.0)
+    m = RouteMap(c, (0.0, 0.0), (4.0, 0.0))
+    rng = np.random.default_rng(3)
+    places = rng.uniform((0.0, -0.5), (4.0, 0.5), (5, 2))
+    for xy in places:
+        m.cover(xy)
+    centres = m.origin + (np.argwhere(np.ones(m.shape)) + 0.5) * m.cell_m
+    d = np.hypot(*(centres[:, None, :] - places[None]).transpose(2, 0, 1)).min(axis=1).reshape(m.shape)
+    half_diagonal = m.cell_m / math.sqrt(2.0)
+    assert m.covered[d <= c.covered_radius_m - half_diagonal].all()
+    assert not m.covered[d > c.covered_radius_m + half_diagonal].any()
+    costs = np.asarray(m._cell_costs()).reshape(m.shape[0] + 2, m.shape[1] + 2)[1:-1, 1:-1]
+    assert (costs[m.covered] == c.covered_cost).all() and (costs[~m.covered] == 1.0).all()
+
+    def off_line(config):
+        driven = RouteMap(config, (0.0, 0.0), (4.0, 0.0))
+        for x in np.arange(0.0, 4.0 + 1e-9, 0.05):
+            driven.cover((x, 0.0))
+        assert driven.waypoint((0.0, 0.0), 0.0) is not None
+        middle = driven.route[np.abs(driven.route[:, 0] - 2.0) < 1.0]
+        return np.abs(middle[:, 1]).min()
+
+    assert off_line(c) > c.covered_radius_m
+    assert off_line(replace(c, covered_cost=1.0)) < 0.05
 
 
 def test_the_default_search_finishes_a_route_that_crosses_lane_cells_far_from_the_start():
