@@ -80,8 +80,10 @@ def test_barn_end_to_end_short_runs_and_resume(tmp_path, caplog):
 
 def test_runs_differ_only_with_range_noise(tmp_path, caplog):
     """The twin is deterministic: two runs of a world with an exact LiDAR are the same run (and the
-    command says so); with --range-noise they see different ranges (seeds 0 and 1) and drive apart,
-    and the table names the noise."""
+    command says so); with --range-noise each run has its own LiDAR noise seed (0 and 1: what the
+    planner sees then differs, as the next test shows), and the table names the noise. Whether the
+    runs also drive apart is the planner's: in these 15 s of world 0 the exact planner's choices
+    came out the same for both seeds once the car's route kept off the posts (session 19)."""
     def trajectories(extra, out):
         args = ["twin", "barn", "--dir", BARN_DIR, "--worlds", "0", "--planner", "exact", "--max-time", "15.0",
                 "--runs", "2", "--out", str(out)] + extra
@@ -95,8 +97,25 @@ def test_runs_differ_only_with_range_noise(tmp_path, caplog):
     assert exact[0]["path_length_m"] == exact[1]["path_length_m"] and "range noise" not in md
     noisy, md = trajectories(["--range-noise", "0.01"], tmp_path / "noisy")
     assert noisy[0]["sensor"]["range_noise_std_m"] == 0.01 and "range noise 0.01 m" in md
-    assert noisy[0]["path_length_m"] != noisy[1]["path_length_m"]
+    assert [r["seed"] for r in noisy] == [0, 1] and [r["seed"] for r in exact] == [0, 1]
     assert main(["twin", "barn", "--dir", BARN_DIR, "--range-noise", "-0.1"]) == 2
+
+
+def test_the_noise_seed_decides_the_points_the_planner_sees():
+    """A run's LiDAR noise seed (`run_closed_loop(seed=...)`, as `twin barn --runs` gives each run):
+    the same seed, the same points seen; another seed, other points."""
+    from dataclasses import replace
+
+    from smartbsp.lidar import lidar_for_vehicle
+    from smartbsp.vehicle import JETRACER
+    from twin.closed_loop import ClosedLoopConfig, run_closed_loop
+
+    config = ClosedLoopConfig(max_sim_time_s=1.0, lidar=replace(lidar_for_vehicle(JETRACER), range_noise_std_m=0.01))
+    world = barn.barn_world(BARN_DIR, 0)
+    seen = [run_closed_loop(world, "exact", seed=seed, config=config).observed_points for seed in (0, 0, 1)]
+    assert len(seen[0]) > 100
+    np.testing.assert_array_equal(seen[0], seen[1])
+    assert seen[0].shape != seen[2].shape or not np.array_equal(seen[0], seen[2])
 
 
 def test_missing_world_is_an_input_error(tmp_path):
