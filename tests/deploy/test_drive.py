@@ -137,12 +137,19 @@ def test_a_stop_event_ends_the_loop_and_stops_the_car(rig):
     world, board, bridge, scans = rig
     stop = threading.Event()
     timer = threading.Timer(1.0, stop.set)
+    # set up before the timer starts (the first exact planner of a process takes over a second to
+    # build), so that the stop ends a running loop
+    planner, tracker = Planner(None), build_tracker("pure_pursuit", JETRACER, 0.3)
+    bridge.wait_ready(5.0)
+    started = time.monotonic()
     timer.start()
-    result = drive(bridge, scans, Planner(None), build_tracker("pure_pursuit", JETRACER, 0.3), (5.0, 0.0),
+    result = drive(bridge, scans, planner, tracker, (5.0, 0.0),
                    DriveConfig(time_limit_s=10.0, lidar_offset_m=OFFSET), NavigatorConfig(planning_origin_m=OFFSET),
                    stop=stop)
+    elapsed = time.monotonic() - started
     timer.join()
-    assert result.outcome == "stopped" and 1.0 <= result.time_s < 5.0
+    # the drive's own clock starts a little after the timer: it ran a little less than `elapsed`
+    assert result.outcome == "stopped" and 1.0 <= elapsed < 5.0 and 0.5 < result.time_s <= elapsed
     assert_stopped(board)
 
 
