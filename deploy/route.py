@@ -106,7 +106,8 @@ class RouteMap:
         self.behind = np.zeros(self.shape, dtype=bool)  # the cells just behind a point (`add`)
         self.covered = np.zeros(self.shape, dtype=bool)  # the cells the vehicle has driven over (`cover`)
         r = config.covered_radius_m
-        steps = np.arange(-math.floor(r / self.cell_m + 1e-9), math.floor(r / self.cell_m + 1e-9) + 1) * self.cell_m
+        n = math.floor(r / self.cell_m + 1e-9)  # whole cells within r along an axis
+        steps = np.arange(-n, n + 1) * self.cell_m
         disc = np.stack(np.meshgrid(steps, steps), axis=-1).reshape(-1, 2)
         self._cover_disc = disc[np.hypot(disc[:, 0], disc[:, 1]) <= r + 1e-9]  # `cover`'s offsets, a cell apart
         self.goal = np.asarray(goal_xy[:2], dtype=np.float64)

@@ -115,7 +115,7 @@ def test_the_noise_seed_decides_the_points_the_planner_sees():
     seen = [run_closed_loop(world, "exact", seed=seed, config=config).observed_points for seed in (0, 0, 1)]
     assert len(seen[0]) > 100
     np.testing.assert_array_equal(seen[0], seen[1])
-    assert seen[0].shape != seen[2].shape or not np.array_equal(seen[0], seen[2])
+    assert not np.array_equal(seen[0], seen[2])  # False too when the counts differ
 
 
 def test_missing_world_is_an_input_error(tmp_path):
