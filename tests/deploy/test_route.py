@@ -309,3 +309,9 @@ def test_the_default_bound_covers_every_cell_of_a_map(distance):
     for angle in (0.0, 0.4, math.pi / 4):
         m = RouteMap(config, (0.0, 0.0), (distance * math.cos(angle), distance * math.sin(angle)))
         assert m.shape[0] * m.shape[1] < config.max_expansions
+
+
+@pytest.mark.parametrize("field, value", [("covered_cost", 0.5), ("covered_radius_m", -0.1), ("soft_cost", 0.9)])
+def test_a_cost_below_one_or_a_negative_radius_is_refused_by_name(field, value):
+    with pytest.raises(ValueError, match=field):
+        RouteConfig(**{field: value})
