@@ -216,6 +216,9 @@ class Planner:
         self._line_ctrl = np.linspace(0.0, 1.0, n_control)
         self._line_path = bspline.sampling_matrices(config.path_samples, n_control)[1] @ self._line_ctrl
         self._max_reach = float(config.spec.ring_centers[-1])
+        # the geometry a cycle reads, kept as plain numbers (GridSpec computes them on each access)
+        self._half_fov, self._sector_width = spec.half_fov_rad, spec.sector_width_rad
+        self._inner_code, self._outside_code = spec.inner_code, spec.outside_code
         # cell collisions: points ahead closer than this are "near", checked against the paths themselves
         near_on = self._swept is None and config.near_clearance_m > 0
         self._near_radius = spec.inner_radius + config.near_clearance_m if near_on else -1.0
@@ -252,12 +255,11 @@ class Planner:
 
     def nearest_actor_to(self, goal_body) -> int:
         """The actor whose normalized target is nearest the goal's direction (clamped to the fov)."""
-        spec = self.config.spec
-        half = spec.half_fov_rad
+        half = self._half_fov
         bearing = min(max(math.atan2(goal_body[1], goal_body[0]), -half), half)
         # sector k's centre is at half - (k + 0.5) * width: round to the nearest, the lower k on a tie
-        k = math.ceil((half - bearing) / spec.sector_width_rad - 1.0)
-        return min(max(k, 0), spec.sectors - 1)
+        k = math.ceil((half - bearing) / self._sector_width - 1.0)
+        return min(max(k, 0), self.config.spec.sectors - 1)
 
     def _direct(self, goal_body, grid, safety_stop) -> Plan:
         gx, gy = float(goal_body[0]), float(goal_body[1])
@@ -284,7 +286,7 @@ class Planner:
         non-finite points drop out here)."""
         points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         r2 = (points * points) @ _ONES2
-        within = np.nonzero(r2 <= self._reach2)[0]
+        within = r2 <= self._reach2
         return points[within], np.sqrt(r2[within])
 
     def plan(self, points_body, goal_body, remembered=None) -> Plan:
@@ -297,11 +299,12 @@ class Planner:
         # only points within reach concern the grid, the stop zone and the collisions: the cycle's
         # work is on those
         points, r = self._within_reach(points_body)
-        outside = cfg.spec.outside_code
+        outside = self._outside_code
         counts = np.bincount(cell_codes(r, np.arctan2(points[:, 1], points[:, 0]), cfg.spec), minlength=outside + 1)
-        grid = grid_of_counts(counts[:cfg.spec.inner_code], cfg.spec)
-        # any point in the field of view within range, the inner radius included, is observed
-        observed = bool(counts[:outside].any())
+        grid = grid_of_counts(counts[:self._inner_code], cfg.spec)
+        # any point in the field of view within range, the inner radius included, is observed: a
+        # point with a code other than `outside`
+        observed = bool(counts[outside] < len(points))
         if remembered is not None and len(remembered):
             old, old_r = self._within_reach(remembered)
             points, r = np.concatenate([points, old]), np.concatenate([r, old_r])
@@ -394,8 +397,8 @@ class Planner:
         normalized target until the normalized target's path is free again. `hits`: `_unit_hits`."""
         nearest = self.nearest_actor_to(goal_body)
         cells_decide = self._swept is None
-        occupied = grid.reshape(-1) < 0.5 if cells_decide else np.zeros(self.config.spec.cells, dtype=bool)
-        if ((occupied & self._on_every_path).any() or (hits is not None and hits.all())) and (
+        occupied = grid.reshape(-1) < 0.5 if cells_decide else None  # None: the cells decide nothing
+        if ((cells_decide and (occupied & self._on_every_path).any()) or (hits is not None and hits.all())) and (
                 self.actors is None or self.config.exact_fallback):
             # no path can be free: what the exact planner would find, without running it or the actors
             # (the temporary target stays: the obstacle that blocked the normalized target is still there)
@@ -405,9 +408,12 @@ class Planner:
         if self.actors is not None:
             probs = self.actors.probs(grid[None])[0]  # [S actors, S, R]
             choices = probs_to_choices(probs)  # [S actors, R-1]
-            collides = (self.paths.footprint_of(choices) & occupied).any(axis=1)
-            if hits is not None:
-                collides |= self.paths.unit_hits_of(hits, choices)
+            if cells_decide:
+                collides = (self.paths.footprint_of(choices) & occupied).any(axis=1)
+                if hits is not None:
+                    collides |= self.paths.unit_hits_of(hits, choices)
+            else:
+                collides = self.paths.unit_hits_of(hits, choices)  # swept: hits is never None
             free = ~collides
             candidates = self.paths.points_of(choices)
             if free[nearest]:

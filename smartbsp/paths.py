@@ -7,6 +7,7 @@ which is one boolean matrix product between the grid's occupied cells and each p
 cell footprint. That is only possible while S^(N-1) is small (`MAX_ENUMERATED`); finer grids use
 smartbsp.spans, the same costs by dynamic programming over the B-spline's spans.
 """
+import functools
 import math
 from dataclasses import dataclass
 
@@ -31,7 +32,16 @@ def default_samples(spec: GridSpec) -> int:
 
 
 def _place(spec: GridSpec) -> np.ndarray:
-    return spec.sectors ** np.arange(spec.rings - 2, -1, -1, dtype=np.int64)  # ring 1 most significant
+    return _place_values(spec.sectors, spec.rings)
+
+
+@functools.lru_cache(maxsize=16)
+def _place_values(sectors: int, rings: int) -> np.ndarray:
+    """Place values of the rows of rings 1..N-1, ring 1 most significant (cached: every planning
+    cycle names its paths by their rows several times)."""
+    place = sectors ** np.arange(rings - 2, -1, -1, dtype=np.int64)
+    place.setflags(write=False)
+    return place
 
 
 def all_choices(spec: GridSpec = GridSpec()) -> np.ndarray:

@@ -183,6 +183,8 @@ class SweptTable:
         self.y0 = float(allxy[:, 1].min() - reach)
         self.nx = int(math.ceil((allxy[:, 0].max() + reach - self.x0) / RASTER_M))
         self.ny = int(math.ceil((allxy[:, 1].max() + reach - self.y0) / RASTER_M))
+        self._origin, self._extent = np.array([self.x0, self.y0]), np.array([self.nx, self.ny])
+        self._strides = np.array([self.ny, 1], dtype=np.int64)  # flat cell = ix * ny + iy
         cover = [_covered_cells(p, body, self.x0, self.y0, self.nx, self.ny) for p in poses]  # [25|125|625, cells]
         first = cover[0][idx // SECTORS ** 2]  # [625, cells] the first span
         near = cover[1][idx // SECTORS] | first  # the first two spans
@@ -204,11 +206,10 @@ class SweptTable:
         """Flat raster cells of the points [K, 2] inside the raster (the others block nothing)."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         with np.errstate(invalid="ignore"):
-            ix = (p[:, 0] - self.x0) * (1.0 / RASTER_M)
-            iy = (p[:, 1] - self.y0) * (1.0 / RASTER_M)
-            inside = (ix >= 0.0) & (ix < self.nx) & (iy >= 0.0) & (iy < self.ny)  # NaN: False
+            xy = (p - self._origin) * (1.0 / RASTER_M)  # [K, 2] in raster cells
+            within = (xy >= 0.0) & (xy < self._extent)  # NaN: False
         # truncation is floor for the non-negative coordinates kept
-        return ix[inside].astype(np.int64) * self.ny + iy[inside].astype(np.int64)
+        return xy[within[:, 0] & within[:, 1]].astype(np.int64) @ self._strides
 
     def blocked(self, points: np.ndarray) -> np.ndarray:
         """[625] whether any of the points [K, 2] (planning frame) blocks each path."""
@@ -228,7 +229,7 @@ class SweptTable:
         if len(cells) == 0:
             return np.zeros(self.n_paths, dtype=bool)
         row = np.bitwise_or.reduce(bits[cells], axis=0)
-        return np.unpackbits(row.view(np.uint8), count=self.n_paths).astype(bool)
+        return np.unpackbits(row.view(np.uint8), count=self.n_paths).view(bool)  # 0 / 1 bytes: no copy
 
 
 def _packed_rows(blocked: np.ndarray) -> np.ndarray:
