@@ -238,7 +238,7 @@ def plot_replay(report: ReplayReport, path: str, dpi: int = 120) -> str:
                                 (c.replayed, dict(color="tab:blue", lw=1.2, ls="--"))):
             if not c.differs and decision is c.replayed:
                 continue
-            world = to_parent(bspline.sample(np.asarray(decision["control_points"]))[0], c.frame)
+            world = to_parent(bspline.points(np.asarray(decision["control_points"])), c.frame)
             kw = style if c.differs else dict(color="0.7", lw=0.6)
             ax.plot(world[:, 0], world[:, 1], zorder=2 if not c.differs else 4, **kw)
     ax.plot([], [], color="tab:red", label="logged (cycles that differ)")

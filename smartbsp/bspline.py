@@ -91,6 +91,11 @@ def curvature_from_derivatives(d1: np.ndarray, d2: np.ndarray) -> np.ndarray:
     return cross / np.maximum(speed, 1e-12) ** 3
 
 
+def points(control_points: np.ndarray, samples: int = 101) -> np.ndarray:
+    """Points [..., S, 2] of the paths: `sample`'s first result, without the derivatives."""
+    return evaluate(control_points, sampling_matrices(samples, np.shape(control_points)[-2])[1])
+
+
 def sample(control_points: np.ndarray, samples: int = 101):
     """Points [..., S, 2], signed curvature [..., S] and speed |dp/du| [..., S] of the paths."""
     _, b0, b1, b2 = sampling_matrices(samples, np.shape(control_points)[-2])

@@ -271,17 +271,12 @@ class SpanPaths:
 
     def points_of(self, choices: np.ndarray) -> np.ndarray:
         """[..., samples, 2] the samples of the paths of rows `choices` [..., N-1]."""
-        return self._samples(control_points(np.asarray(choices, dtype=np.int64), self.spec))
+        return bspline.points(control_points(np.asarray(choices, dtype=np.int64), self.spec), self.samples)
 
     def path(self, choices: np.ndarray):
         """(control points [N+1, 2], samples [samples, 2]) of the path of rows `choices` [N-1]."""
         ctrl = control_points(np.asarray(choices, dtype=np.int64), self.spec)
-        return ctrl, self._samples(ctrl)
-
-    def _samples(self, ctrl: np.ndarray) -> np.ndarray:
-        """The points of `bspline.sample`, without its derivatives and curvature (a planning cycle
-        needs only the points)."""
-        return bspline.evaluate(ctrl, bspline.sampling_matrices(self.samples, ctrl.shape[-2])[1])
+        return ctrl, bspline.points(ctrl, self.samples)
 
 
 @functools.lru_cache(maxsize=16)

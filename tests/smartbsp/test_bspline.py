@@ -59,3 +59,16 @@ def test_line_has_zero_curvature():
     ctrl = np.stack([np.linspace(0, 2.75, 6), 0.3 * np.linspace(0, 2.75, 6) + 0.1], -1)
     _, kappa, _ = bspline.sample(ctrl, 101)
     np.testing.assert_allclose(kappa, 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("n_control", [6, 8])
+def test_points_are_the_samples_of_the_spline_scipy_evaluates(n_control):
+    """`points` (a cycle's path samples, no derivatives) against scipy's BSpline on the same knots,
+    and equal to `sample`'s points to the bit."""
+    ctrl = np.random.default_rng(n_control).normal(size=(3, n_control, 2))
+    knots = bspline.clamped_knots(n_control)
+    u = np.linspace(knots[0], knots[-1], 57)
+    got = bspline.points(ctrl, 57)
+    for path, c in zip(got, ctrl):
+        np.testing.assert_allclose(path, BSpline(knots, c, 3)(u), atol=1e-12)
+    np.testing.assert_array_equal(got, bspline.sample(ctrl, 57)[0])
